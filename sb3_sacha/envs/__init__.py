@@ -1,1 +1,48 @@
-"""Partially observable MAPF environments."""
+"""Partially observable MAPF environments: maps, instances, the multi-agent env and the agent-row VecEnv."""
+
+from sb3_sacha.envs.config import ACTION_NAMES, N_ACTIONS, RewardConfig
+from sb3_sacha.envs.engine import GridBatch, Instance, make_instance
+from sb3_sacha.envs.episodes import EpisodeRules
+from sb3_sacha.envs.heuristics import shortest_path_distances
+from sb3_sacha.envs.instances import connected_components, sample_instance, validate_instance
+from sb3_sacha.envs.maps import load_map, load_scen, random_grid, read_scen, sample_density, save_map
+from sb3_sacha.envs.pomapf import POMAPFEnv
+from sb3_sacha.envs.registration import (
+    MOVINGAI_ENV_ID,
+    RANDOM_ENV_ID,
+    make_movingai_pomapf,
+    make_pomapf,
+    make_random_pomapf,
+    register_envs,
+)
+from sb3_sacha.envs.samplers import RandomGridSampler
+from sb3_sacha.envs.vec_env import AgentVecEnv
+
+__all__ = [
+    "ACTION_NAMES",
+    "AgentVecEnv",
+    "EpisodeRules",
+    "GridBatch",
+    "Instance",
+    "MOVINGAI_ENV_ID",
+    "N_ACTIONS",
+    "POMAPFEnv",
+    "RANDOM_ENV_ID",
+    "RandomGridSampler",
+    "RewardConfig",
+    "connected_components",
+    "load_map",
+    "load_scen",
+    "make_instance",
+    "make_movingai_pomapf",
+    "make_pomapf",
+    "make_random_pomapf",
+    "random_grid",
+    "read_scen",
+    "register_envs",
+    "sample_density",
+    "sample_instance",
+    "save_map",
+    "shortest_path_distances",
+    "validate_instance",
+]

@@ -1,0 +1,45 @@
+# Developer entry points. `make test` / `make demo` create .venv on first use.
+PYTHON ?= python3
+VENV := .venv
+VPY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+# torch is pinned to the release whose CPU wheel lies on disk here; installing it before the
+# project keeps pip from resolving plain `torch` (a multi-GB CUDA build).
+TORCH_PIN ?= torch==2.13.0
+EXTRAS ?= test,render,extra
+PYTEST_ARGS ?=
+
+.PHONY: install test demo lint bench clean distclean
+
+install: $(STAMP)
+
+$(STAMP): pyproject.toml
+	@test -x $(VPY) || $(PYTHON) -m venv $(VENV)
+	$(VPY) -m pip install --upgrade pip
+	$(VPY) -m pip install $(TORCH_PIN)
+	$(VPY) -m pip install -e '.[$(EXTRAS)]'
+	@touch $@
+
+test: $(STAMP)
+	@if $(VPY) -c "import xdist" 2>/dev/null; then \
+		set -x; $(VPY) -m pytest -n 2 $(PYTEST_ARGS) tests; \
+	else \
+		set -x; $(VPY) -m pytest $(PYTEST_ARGS) tests; \
+	fi
+
+demo: $(STAMP)
+	$(VPY) -m sb3_sacha.demo
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+
+bench: $(STAMP)
+	$(VPY) benchmarks/env_speed.py
+
+clean:
+	rm -rf build dist *.egg-info .pytest_cache .ruff_cache .mypy_cache .hypothesis
+	find . -path ./$(VENV) -prune -o -name __pycache__ -type d -exec rm -rf {} +
+
+# Also removes the virtual environment (the next `make test` recreates it).
+distclean: clean
+	rm -rf $(VENV)

@@ -1,0 +1,50 @@
+"""Configuration objects of the partially observable MAPF environment."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+#: Action indices in the paper's order (Section IV-C): up, down, left, right, stay.
+ACTION_NAMES = ("up", "down", "left", "right", "stay")
+UP, DOWN, LEFT, RIGHT, STAY = range(5)
+#: (d_row, d_col) of each action.
+ACTION_DELTAS = ((-1, 0), (1, 0), (0, -1), (0, 1), (0, 0))
+N_ACTIONS = len(ACTION_NAMES)
+
+#: Normalisations of the heuristic channel (see docs/environment.md).
+HEURISTIC_NORMS = ("relative", "global")
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Individual reward of Table I (from DHC); every field is overridable.
+
+    :param move: reward of a move action that succeeds.
+    :param stay_on_goal: reward of staying on the agent's own goal.
+    :param stay_off_goal: reward of staying anywhere else.
+    :param collision: reward of a move that collides (obstacle, border or agent), in place of ``move``.
+    :param goal: reward of every agent, in place of its step reward, on the step where all agents stand on their goals.
+    """
+
+    move: float = -0.075
+    stay_on_goal: float = 0.0
+    stay_off_goal: float = -0.075
+    collision: float = -0.5
+    goal: float = 3.0
+
+    @classmethod
+    def from_value(cls, value: RewardConfig | dict[str, Any] | None) -> RewardConfig:
+        """Build from ``None`` (defaults), an instance, or a dict of overrides; unknown keys raise ``ValueError``."""
+        if value is None:
+            return cls()
+        if isinstance(value, cls):
+            return value
+        if isinstance(value, dict):
+            known = {field.name for field in dataclasses.fields(cls)}
+            unknown = sorted(set(value) - known)
+            if unknown:
+                raise ValueError(f"Unknown reward key(s) {unknown}; known keys: {sorted(known)}")
+            return cls(**{key: float(val) for key, val in value.items()})
+        raise TypeError(f"rewards must be a RewardConfig, a dict or None, not {type(value).__name__}")

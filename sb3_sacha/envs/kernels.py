@@ -1,0 +1,112 @@
+"""Compiled observation kernel (numba), equivalent to :meth:`GridBatch._observe_numpy`, the reference implementation.
+
+Building the observation is the environment's hot path (K x 3 x L x L floats per agent and step); one fused pass
+per agent avoids the large temporary index arrays of the vectorised numpy version. Without numba, or with
+``SB3_SACHA_BACKEND=numpy``, the numpy version is used.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+try:  # pragma: no cover - exercised through the backend switch
+    import numba
+
+    HAVE_NUMBA = os.environ.get("SB3_SACHA_BACKEND", "numba") != "numpy"
+except ImportError:  # pragma: no cover
+    numba = None
+    HAVE_NUMBA = False
+
+
+def _observe_fused(  # noqa: C901 - one fused loop on purpose
+    rows: np.ndarray,
+    position: np.ndarray,
+    win_offsets: np.ndarray,
+    obstacle: np.ndarray,
+    occupant: np.ndarray,
+    hmap: np.ndarray,
+    hmap_minus_cell: np.ndarray,
+    key_base: np.ndarray,
+    centre: int,
+    relative: bool,
+    fov: np.ndarray,
+    neighbors: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """Fill ``fov`` (m, K, 3, A) and ``neighbors`` (m, K) for the agents ``rows`` (see ``GridBatch.observe``)."""
+    m, k_slots, _, area = fov.shape
+    sentinel = np.iinfo(np.int64).max
+    best = np.full((m, k_slots), sentinel, dtype=np.int64)  # sorted keys of the slots found so far
+    for ii in numba.prange(m) if HAVE_NUMBA else range(m):
+        i = rows[ii]
+        p = position[i]
+        for k in range(k_slots):
+            neighbors[ii, k] = -1
+        # one pass over the window: obstacle and agent channels of slot 0, and the K - 1 nearest other agents
+        # (smallest (Manhattan rank, index) keys, kept sorted by insertion)
+        for a in range(area):
+            cell = p + win_offsets[i, a]
+            fov[ii, 0, 0, a] = obstacle[cell]
+            who = occupant[cell]
+            fov[ii, 0, 1, a] = who >= 0
+            if who >= 0 and a != centre:
+                key = key_base[a] + who
+                slot = k_slots - 1
+                if key < best[ii, slot]:
+                    while slot > 1 and key < best[ii, slot - 1]:
+                        best[ii, slot] = best[ii, slot - 1]
+                        neighbors[ii, slot] = neighbors[ii, slot - 1]
+                        slot -= 1
+                    best[ii, slot] = key
+                    neighbors[ii, slot] = who
+        neighbors[ii, 0] = i
+        for k in range(k_slots):
+            j = neighbors[ii, k]
+            if j < 0:
+                for c in range(3):
+                    for a in range(area):
+                        fov[ii, k, c, a] = 0.0
+                continue
+            if k > 0:
+                for a in range(area):
+                    fov[ii, k, 0, a] = fov[ii, 0, 0, a]
+                    fov[ii, k, 1, a] = fov[ii, 0, 1, a]
+            base = hmap_minus_cell[j] + p
+            if relative:
+                reference = hmap[hmap_minus_cell[j] + position[j]]
+                for a in range(area):
+                    value = hmap[base + win_offsets[i, a]] - reference
+                    fov[ii, k, 2, a] = min(max(value, np.float32(-1.0)), np.float32(1.0))
+            else:
+                for a in range(area):
+                    fov[ii, k, 2, a] = hmap[base + win_offsets[i, a]]
+
+
+observe_fused = numba.njit(cache=True, nogil=True, parallel=True)(_observe_fused) if HAVE_NUMBA else None
+
+
+def _bfs_distances(free: np.ndarray, sources: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover - compiled
+    """Fill ``out`` (n, rows, cols) with 4-connected BFS distances from each source cell over ``free`` cells."""
+    rows, cols = free.shape
+    for g in numba.prange(len(sources)) if HAVE_NUMBA else range(len(sources)):
+        dist = out[g]
+        queue = np.empty(rows * cols, dtype=np.int64)
+        r0, c0 = sources[g, 0], sources[g, 1]
+        dist[r0, c0] = 0.0
+        queue[0] = r0 * cols + c0
+        head, tail = 0, 1
+        while head < tail:
+            cell = queue[head]
+            head += 1
+            r, c = cell // cols, cell % cols
+            nd = dist[r, c] + 1.0
+            for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+                rr, cc = r + dr, c + dc
+                if 0 <= rr < rows and 0 <= cc < cols and free[rr, cc] and dist[rr, cc] == np.inf:
+                    dist[rr, cc] = nd
+                    queue[tail] = rr * cols + cc
+                    tail += 1
+
+
+bfs_distances = numba.njit(cache=True, nogil=True, parallel=True)(_bfs_distances) if HAVE_NUMBA else None

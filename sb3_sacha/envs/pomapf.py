@@ -1,0 +1,225 @@
+"""The partially observable MAPF environment: a multi-agent ``gymnasium.Env`` (Sections II and IV of the paper)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from sb3_sacha.envs.config import N_ACTIONS, RewardConfig
+from sb3_sacha.envs.engine import Instance, make_instance
+from sb3_sacha.envs.episodes import BatchedEpisodes, EpisodeRules
+from sb3_sacha.envs.instances import sample_instance
+from sb3_sacha.envs.maps import load_map
+from sb3_sacha.envs.rendering import render_ansi, render_rgb
+from sb3_sacha.envs.samplers import MapSource
+
+_RESET_OPTIONS = frozenset({"grid", "starts", "goals"})
+_MAX_MAP_DRAWS = 100
+
+
+def agent_observation_space(num_neighbors: int, fov_size: int, max_agents: int) -> dict[str, spaces.Space]:
+    """Spaces of one agent's observation: its K field-of-view slots, their agent indices and the slot mask."""
+    shape = (num_neighbors, 3, fov_size, fov_size)
+    return {
+        "fov": spaces.Box(-1.0, 1.0, shape=shape, dtype=np.float32),
+        "neighbors": spaces.Box(-1, max(max_agents - 1, 0), shape=(num_neighbors,), dtype=np.int64),
+        "slot_mask": spaces.Box(0.0, 1.0, shape=(num_neighbors,), dtype=np.float32),
+    }
+
+
+class POMAPFEnv(gym.Env):
+    """Partially observable MAPF on a 4-connected grid; every agent sees an ``L x L`` window around itself.
+
+    ``step`` takes one action per agent (0 up, 1 down, 2 left, 3 right, 4 stay) and returns per-agent rewards.
+    Observations carry a leading agent axis: ``fov`` (n, K, 3, L, L) float32 with channels obstacles, agents and the
+    slot agent's heuristic map; ``neighbors`` (n, K) the agent index of each slot (-1 = empty); ``slot_mask`` (n, K).
+
+    :param grid: a boolean grid (True = obstacle), a MovingAI map path or name, or a callable drawing a grid from
+        the environment's RNG at every reset (e.g. :class:`~sb3_sacha.envs.samplers.RandomGridSampler`).
+    :param starts: (n, 2) start cells (row, col); with ``goals`` it fixes the instance, otherwise ``num_agents``
+        starts and goals are sampled at every reset.
+    :param goals: (n, 2) goal cells.
+    :param num_agents: number of agents to sample when no instance is given.
+    :param fov_size: side ``L`` of the field of view (paper: 9).
+    :param num_neighbors: ``K``, the number of slots including the agent itself (paper: 3).
+    :param max_episode_steps: step limit; the episode truncates there.
+    :param hurl_lambda: lambda of HuRL reward shaping (Eq. 1); 1 turns shaping off.
+    :param gamma: the discount used in the shaping term.
+    :param heuristic_norm: ``"relative"`` (default, map-size invariant) or ``"global"`` (distance / max distance).
+    :param rewards: a :class:`RewardConfig` or a dict overriding some of its constants.
+    :param seed: seed of the first reset when ``reset`` gets none.
+    :param render_mode: ``"ansi"`` or ``"rgb_array"``.
+    """
+
+    metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
+
+    def __init__(
+        self,
+        grid: MapSource | str | Path,
+        starts: np.ndarray | None = None,
+        goals: np.ndarray | None = None,
+        num_agents: int | None = None,
+        *,
+        fov_size: int = 9,
+        num_neighbors: int = 3,
+        max_episode_steps: int = 256,
+        hurl_lambda: float = 0.1,
+        gamma: float = 0.99,
+        heuristic_norm: str = "relative",
+        rewards: RewardConfig | dict[str, float] | None = None,
+        seed: int | None = None,
+        render_mode: str | None = None,
+    ) -> None:
+        super().__init__()
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        if isinstance(grid, (str, Path)):
+            grid = load_map(grid)
+        self._map_source: MapSource = grid if callable(grid) else np.ascontiguousarray(grid, dtype=bool)
+        if not callable(self._map_source) and self._map_source.ndim != 2:
+            raise ValueError(f"grid must be 2-D (rows, cols), got shape {self._map_source.shape}")
+        self._fixed_instance: Instance | None = None
+        if (starts is None) != (goals is None):
+            raise ValueError("give both starts and goals, or neither")
+        if starts is not None:
+            if callable(self._map_source):
+                raise ValueError("a fixed instance (starts, goals) needs a fixed grid, not a map sampler")
+            self._fixed_instance = make_instance(self._map_source, starts, goals)
+            n = self._fixed_instance.num_agents
+            if num_agents is not None and num_agents != n:
+                raise ValueError(f"num_agents={num_agents} does not match the {n} given starts")
+            num_agents = n
+        if num_agents is None or int(num_agents) < 1:
+            raise ValueError(f"num_agents must be a positive integer when no instance is given, got {num_agents}")
+        self.num_agents = int(num_agents)
+        self.fov_size = fov_size
+        self.num_neighbors = num_neighbors
+        self.heuristic_norm = heuristic_norm
+        self.render_mode = render_mode
+        self.rules = EpisodeRules(RewardConfig.from_value(rewards), float(hurl_lambda), float(gamma), int(max_episode_steps))
+        self.max_episode_steps = self.rules.max_episode_steps
+        self._batch = BatchedEpisodes(fov_size, num_neighbors, heuristic_norm)  # validates the sizes
+        self._slot = 0
+        self._attached = False
+        self._initial_seed = seed
+        self._needs_reset = True
+        n = self.num_agents
+        per_agent = agent_observation_space(num_neighbors, fov_size, n)
+        self.observation_space = spaces.Dict(
+            {
+                key: spaces.Box(space.low.min(), space.high.max(), shape=(n, *space.shape), dtype=space.dtype)
+                for key, space in per_agent.items()
+            }
+        )
+        self.action_space = spaces.MultiDiscrete(np.full(n, N_ACTIONS))
+
+    # ------------------------------------------------------------------ instances
+    def sample_episode(self, options: dict[str, Any] | None = None) -> Instance:
+        """Draw the next episode's instance from this environment's RNG (a fixed instance is returned as is)."""
+        options = dict(options or {})
+        unknown = sorted(set(options) - _RESET_OPTIONS)
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {unknown}; known: {sorted(_RESET_OPTIONS)}")
+        if "starts" in options or "goals" in options:
+            grid = options.get("grid", self._map_source if not callable(self._map_source) else None)
+            if grid is None or "starts" not in options or "goals" not in options:
+                raise ValueError("reset options need 'starts' and 'goals' (and 'grid' when the map is sampled)")
+            instance = make_instance(np.asarray(grid, dtype=bool), options["starts"], options["goals"])
+            if instance.num_agents != self.num_agents:
+                raise ValueError(f"reset options give {instance.num_agents} agents, the environment has {self.num_agents}")
+            return instance
+        if self._fixed_instance is not None:
+            return self._fixed_instance
+        rng = self.np_random
+        grid = options.get("grid")
+        for _ in range(_MAX_MAP_DRAWS):
+            candidate = np.asarray(grid, dtype=bool) if grid is not None else self._draw_grid(rng)
+            if (~candidate).sum() >= self.num_agents:
+                starts, goals = sample_instance(candidate, self.num_agents, rng)
+                return make_instance(candidate, starts, goals, validate=False)
+            if grid is not None or not callable(self._map_source):
+                break
+        raise ValueError(f"the map has fewer free cells than the {self.num_agents} agents requested")
+
+    def _draw_grid(self, rng: np.random.Generator) -> np.ndarray:
+        source = self._map_source
+        return np.ascontiguousarray(source(rng) if callable(source) else source, dtype=bool)
+
+    # ------------------------------------------------------------------ gymnasium API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[dict[str, np.ndarray], dict]:
+        if self._attached:
+            raise RuntimeError("this environment is driven by an AgentVecEnv; reset the vector environment instead")
+        if seed is None and self._initial_seed is not None:
+            seed, self._initial_seed = self._initial_seed, None
+        super().reset(seed=seed)
+        self._batch.set_instances([self.sample_episode(options)], [self.rules])
+        self._needs_reset = False
+        return self._observation(), self._step_info()
+
+    def step(self, actions: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray, bool, bool, dict]:
+        if self._attached:
+            raise RuntimeError("this environment is driven by an AgentVecEnv; step the vector environment instead")
+        if self._needs_reset:
+            raise RuntimeError("call reset() before step() (and after an episode ends)")
+        rewards, terminated, truncated, _ = self._batch.step(np.asarray(actions).reshape(-1))
+        info = self._step_info()
+        done_terminated, done_truncated = bool(terminated[0]), bool(truncated[0])
+        if done_terminated or done_truncated:
+            info["episode_metrics"] = self._batch.metrics(0)
+            self._needs_reset = True
+        return self._observation(), rewards, done_terminated, done_truncated, info
+
+    def _observation(self) -> dict[str, np.ndarray]:
+        fov, neighbors = self._batch.world.observe()
+        return {"fov": fov, "neighbors": neighbors, "slot_mask": (neighbors >= 0).astype(np.float32)}
+
+    def _step_info(self) -> dict[str, Any]:
+        world = self._batch.world
+        return {
+            "positions": world.positions(),
+            "collisions": self._batch.last_collided.copy(),
+            "on_goal": world.on_goal(),
+            "step": int(self._batch.steps[0]),
+        }
+
+    # ------------------------------------------------------------------ state
+    def _rows(self) -> slice:
+        world = self._batch.world
+        start = int(world.row_starts[self._slot])
+        return slice(start, start + self.num_agents)
+
+    @property
+    def instance(self) -> Instance:
+        """The current instance (grid, starts, goals, distance maps)."""
+        if not self._batch.world.instances:
+            raise RuntimeError("call reset() first")
+        return self._batch.world.instances[self._slot]
+
+    @property
+    def positions(self) -> np.ndarray:
+        """(n, 2) current cells (row, col)."""
+        return self._batch.world.positions()[self._rows()]
+
+    def render(self) -> str | np.ndarray | None:
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='ansi' or 'rgb_array'")
+            return None
+        inst = self.instance
+        if self.render_mode == "ansi":
+            return render_ansi(inst.grid, self.positions, inst.goals)
+        return render_rgb(inst.grid, self.positions, inst.goals)
+
+    # ------------------------------------------------------------------ AgentVecEnv hooks
+    def _attach(self, batch: BatchedEpisodes, slot: int) -> None:
+        """Let an AgentVecEnv drive this environment's instance inside its shared batch."""
+        self._batch, self._slot, self._attached = batch, slot, True
+
+    def _seed_rng(self, seed: int | None) -> None:
+        if seed is None and self._initial_seed is not None:
+            seed, self._initial_seed = self._initial_seed, None
+        if seed is not None or self._np_random is None:
+            self._np_random, self._np_random_seed = gym.utils.seeding.np_random(seed)

@@ -1,0 +1,232 @@
+"""``AgentVecEnv``: an SB3 ``VecEnv`` over multi-agent MAPF environments in which every agent is one batch row."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
+
+from sb3_sacha.envs.config import N_ACTIONS
+from sb3_sacha.envs.episodes import BatchedEpisodes
+from sb3_sacha.envs.pomapf import POMAPFEnv, agent_observation_space
+from sb3_sacha.envs.rendering import render_ansi, render_rgb
+
+_INT_HIGH = np.iinfo(np.int32).max
+
+
+def row_observation_space(num_neighbors: int, fov_size: int, num_rows: int, max_agents: int) -> spaces.Dict:
+    """Per-row space: the agent's observation plus the row index of each slot, its instance's first row, its cell."""
+    per_agent = agent_observation_space(num_neighbors, fov_size, max_agents)
+    per_agent["neighbor_rows"] = spaces.Box(-1, num_rows - 1, shape=(num_neighbors,), dtype=np.int64)
+    per_agent["group"] = spaces.Box(0, num_rows - 1, shape=(1,), dtype=np.int64)
+    per_agent["position"] = spaces.Box(0, _INT_HIGH, shape=(2,), dtype=np.int64)
+    return spaces.Dict(per_agent)
+
+
+class AgentVecEnv(VecEnv):
+    """Vectorised MAPF where each agent of each instance is one row (``num_envs`` = total number of agents).
+
+    Rows are laid out instance after instance. All :class:`POMAPFEnv` instances are stepped together in one
+    vectorised call of a shared engine (maps of different sizes included); the sub-environments then only draw
+    new instances and hold settings. When an instance ends, all its rows are done, it resets automatically,
+    ``infos[row]["terminal_observation"]`` holds the row's last observation, ``"TimeLimit.truncated"`` marks a
+    truncation, and ``"episode"`` (``r``, ``l``, ``t``) plus ``"episode_metrics"`` (success, completion times,
+    average step per agent, collisions) describe the finished episode.
+
+    Besides the agent's own observation (``fov``, ``neighbors``, ``slot_mask``) every row carries
+    ``neighbor_rows`` (row of each slot, -1 if empty), ``group`` (first row of its instance) and ``position``.
+
+    :param env_fns: callables that each build one :class:`POMAPFEnv` (or an object with the same interface).
+    """
+
+    def __init__(self, env_fns: Sequence[Callable[[], gym.Env]]) -> None:
+        if not env_fns:
+            raise ValueError("AgentVecEnv needs at least one environment")
+        self.envs = [fn() for fn in env_fns]
+        first = self.envs[0]
+        for k, env in enumerate(self.envs):
+            if not isinstance(env, POMAPFEnv):
+                raise TypeError(f"environment {k} is a {type(env).__name__}, AgentVecEnv needs POMAPFEnv instances")
+            settings = (env.fov_size, env.num_neighbors, env.heuristic_norm)
+            if settings != (first.fov_size, first.num_neighbors, first.heuristic_norm):
+                raise ValueError(f"environment {k} has (fov_size, num_neighbors, heuristic_norm)={settings}, "
+                                 f"environment 0 has {(first.fov_size, first.num_neighbors, first.heuristic_norm)}")
+        counts = np.array([env.num_agents for env in self.envs], dtype=np.int64)
+        self.agent_counts = counts
+        self.env_row_starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+        self._row_env = np.repeat(np.arange(len(self.envs)), counts)
+        num_rows = int(counts.sum())
+        self._batch = BatchedEpisodes(first.fov_size, first.num_neighbors, first.heuristic_norm)
+        for k, env in enumerate(self.envs):
+            env._attach(self._batch, k)
+        observation_space = row_observation_space(first.num_neighbors, first.fov_size, num_rows, int(counts.max()))
+        super().__init__(num_rows, observation_space, spaces.Discrete(N_ACTIONS))
+        self._actions: np.ndarray | None = None
+        self._episode_start = np.zeros(len(self.envs))
+        self._started = False
+
+    # ------------------------------------------------------------------ helpers
+    @property
+    def num_instances(self) -> int:
+        return len(self.envs)
+
+    def _observe(self, rows: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        world = self._batch.world
+        fov, neighbors = world.observe(rows)
+        row_ids = np.arange(self.num_envs) if rows is None else rows
+        group = self.env_row_starts[self._row_env[row_ids]]
+        empty = neighbors < 0
+        return {
+            "fov": fov,
+            "neighbors": np.where(empty, -1, neighbors - group[:, None]),
+            "slot_mask": (~empty).astype(np.float32),
+            "neighbor_rows": neighbors,
+            "group": group[:, None],
+            "position": world.positions(rows),
+        }
+
+    def _new_instances(self, indices: np.ndarray) -> list:
+        instances = []
+        for k in indices:
+            env = self.envs[k]
+            first_row = int(self.env_row_starts[k])
+            env._seed_rng(self._seeds[first_row])
+            instances.append(env.sample_episode(self._options[first_row] or None))
+        return instances
+
+    # ------------------------------------------------------------------ VecEnv API
+    def reset(self) -> VecEnvObs:
+        indices = np.arange(len(self.envs))
+        self._batch.set_instances(self._new_instances(indices), [env.rules for env in self.envs])
+        self._reset_seeds()
+        self._reset_options()
+        self._episode_start[:] = time.perf_counter()
+        self._started = True
+        self.reset_infos = [{} for _ in range(self.num_envs)]
+        return self._observe()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = actions
+
+    def step_wait(self) -> VecEnvStepReturn:
+        if not self._started:
+            raise RuntimeError("call reset() before step()")
+        actions = np.asarray(self._actions).reshape(-1)
+        if actions.shape != (self.num_envs,):
+            raise ValueError(f"AgentVecEnv expects one action per row ({self.num_envs}), got shape {np.shape(self._actions)}")
+        batch = self._batch
+        rewards, terminated, truncated, _ = batch.step(actions)
+        finished = terminated | truncated
+        obs = self._observe()
+        dones = finished[batch.world.agent_instance]
+        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        if finished.any():
+            self._finish_episodes(np.flatnonzero(finished), terminated, truncated, obs, infos)
+        return obs, rewards, dones, infos
+
+    def _finish_episodes(self, indices: np.ndarray, terminated: np.ndarray, truncated: np.ndarray,
+                         obs: dict[str, np.ndarray], infos: list[dict[str, Any]]) -> None:
+        batch, now = self._batch, time.perf_counter()
+        rows = batch.rows_of(indices)
+        terminal = {key: value[rows] for key, value in obs.items()}  # fancy indexing copies
+        position = 0
+        for b in indices:
+            metrics = batch.metrics(int(b))
+            episode_length, elapsed = metrics["steps"], round(now - self._episode_start[b], 6)
+            time_limit = bool(truncated[b] and not terminated[b])
+            for k in range(metrics["num_agents"]):
+                row = int(rows[position])
+                info = infos[row]
+                info["terminal_observation"] = {key: value[position] for key, value in terminal.items()}
+                info["TimeLimit.truncated"] = time_limit
+                info["episode"] = {"r": float(metrics["returns"][k]), "l": episode_length, "t": elapsed}
+                info["episode_metrics"] = metrics
+                info["completion_time"] = int(metrics["completion_times"][k])
+                position += 1
+        layout = batch.world.row_starts.copy(), batch.world.agent_counts.copy()
+        batch.replace_instances(indices, self._new_instances(indices), [self.envs[b].rules for b in indices])
+        self._reset_seeds()
+        self._episode_start[indices] = now
+        if np.array_equal(layout[0], batch.world.row_starts) and np.array_equal(layout[1], batch.world.agent_counts):
+            fresh = self._observe(rows)
+            for key, value in fresh.items():
+                obs[key][rows] = value
+        else:  # pragma: no cover - only when an environment changes its number of agents
+            obs.update(self._observe())
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()
+
+    # ------------------------------------------------------------------ attributes (rows map to their environment)
+    def _row_envs(self, indices: VecEnvIndices) -> list[gym.Env]:
+        return [self.envs[self._row_env[i]] for i in self._get_indices(indices)]
+
+    def _distinct_envs(self, indices: VecEnvIndices) -> list[gym.Env]:
+        seen: dict[int, gym.Env] = {}
+        for env in self._row_envs(indices):
+            seen.setdefault(id(env), env)
+        return list(seen.values())
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        return [getattr(env, attr_name) for env in self._row_envs(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        for env in self._distinct_envs(indices):
+            setattr(env, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs) -> list[Any]:
+        """Call a method once per distinct environment among ``indices``; each row gets its environment's result."""
+        results = {id(env): getattr(env, method_name)(*method_args, **method_kwargs) for env in self._distinct_envs(indices)}
+        return [results[id(env)] for env in self._row_envs(indices)]
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
+        from stable_baselines3.common import env_util
+
+        return [env_util.is_wrapped(env, wrapper_class) for env in self._row_envs(indices)]
+
+    # ------------------------------------------------------------------ rendering
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        """One RGB image per instance (not per row)."""
+        world = self._batch.world
+        positions = world.positions()
+        return [
+            render_rgb(inst.grid, positions[world.row_starts[b] : world.row_starts[b] + inst.num_agents], inst.goals)
+            for b, inst in enumerate(world.instances)
+        ]
+
+    def render(self, mode: str | None = None) -> np.ndarray | str | None:
+        mode = mode or self.render_mode
+        if mode == "ansi":
+            world = self._batch.world
+            positions = world.positions()
+            return "\n\n".join(
+                render_ansi(inst.grid, positions[world.row_starts[b] : world.row_starts[b] + inst.num_agents], inst.goals)
+                for b, inst in enumerate(world.instances)
+            )
+        return super().render(mode)
+
+    # ------------------------------------------------------------------ live state
+    @property
+    def positions(self) -> np.ndarray:
+        """(num_envs, 2) current cell of every row."""
+        return self._batch.world.positions()
+
+    @property
+    def on_goal(self) -> np.ndarray:
+        return self._batch.world.on_goal()
+
+    @property
+    def collisions(self) -> np.ndarray:
+        """(num_envs,) whether each row's last move collided."""
+        return self._batch.last_collided.copy()
+
+    @property
+    def agent_instance(self) -> np.ndarray:
+        """(num_envs,) instance (environment) index of every row."""
+        return self._row_env.copy()
