@@ -3,6 +3,7 @@
 from sb3_sacha.envs.config import ACTION_NAMES, N_ACTIONS, RewardConfig
 from sb3_sacha.envs.engine import GridBatch, Instance, make_instance
 from sb3_sacha.envs.episodes import EpisodeRules
+from sb3_sacha.envs.gym_vector import AgentVectorEnv
 from sb3_sacha.envs.heuristics import shortest_path_distances
 from sb3_sacha.envs.instances import connected_components, sample_instance, validate_instance
 from sb3_sacha.envs.maps import load_map, load_scen, random_grid, read_scen, sample_density, save_map
@@ -21,6 +22,7 @@ from sb3_sacha.envs.vec_env import AgentVecEnv
 __all__ = [
     "ACTION_NAMES",
     "AgentVecEnv",
+    "AgentVectorEnv",
     "EpisodeRules",
     "GridBatch",
     "Instance",

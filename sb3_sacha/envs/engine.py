@@ -259,12 +259,11 @@ class GridBatch:
             return self.observe_numpy(rows)
         rows = self._rows if rows is None else np.asarray(rows, dtype=np.int64)
         side = self.fov_size
-        fov = np.empty((len(rows), self.num_neighbors, 3, side * side), dtype=np.float32)
+        fov = np.empty((len(rows), self.num_neighbors, 3, side, side), dtype=np.float32)
         neighbors = np.empty((len(rows), self.num_neighbors), dtype=np.int64)
-        observe_fused(rows, self.position, self._win_offsets, self._obstacle, self._occupant, self._hmap,
-                      self._hmap_minus_cell, self._neighbor_key_base, self._centre, self.heuristic_norm == "relative",
-                      fov, neighbors)
-        return fov.reshape(len(rows), self.num_neighbors, 3, side, side), neighbors
+        observe_fused(rows, self.position, self._width, self._obstacle, self._occupant, self._hmap, self._hmap_minus_cell,
+                      self._neighbor_key_base, self.heuristic_norm == "relative", fov, neighbors)
+        return fov, neighbors
 
     def observe_numpy(self, rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Return ``fov`` (m, K, 3, L, L) float32 and ``neighbors`` (m, K) agent indices (-1 = empty) of ``rows``.

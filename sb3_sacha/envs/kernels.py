@@ -23,64 +23,66 @@ except ImportError:  # pragma: no cover
 def _observe_fused(  # noqa: C901 - one fused loop on purpose
     rows: np.ndarray,
     position: np.ndarray,
-    win_offsets: np.ndarray,
+    width: np.ndarray,
     obstacle: np.ndarray,
     occupant: np.ndarray,
     hmap: np.ndarray,
     hmap_minus_cell: np.ndarray,
     key_base: np.ndarray,
-    centre: int,
     relative: bool,
     fov: np.ndarray,
     neighbors: np.ndarray,
 ) -> None:  # pragma: no cover - compiled
-    """Fill ``fov`` (m, K, 3, A) and ``neighbors`` (m, K) for the agents ``rows`` (see ``GridBatch.observe``)."""
-    m, k_slots, _, area = fov.shape
+    """Fill ``fov`` (m, K, 3, L, L) and ``neighbors`` (m, K) for the agents ``rows`` (see ``GridBatch.observe``).
+
+    ``position`` holds flat cells of the padded layout, ``width`` each agent's padded row stride.
+    """
+    m, k_slots, _, side, _ = fov.shape
+    pad = side // 2
     sentinel = np.iinfo(np.int64).max
     best = np.full((m, k_slots), sentinel, dtype=np.int64)  # sorted keys of the slots found so far
     for ii in numba.prange(m) if HAVE_NUMBA else range(m):
         i = rows[ii]
-        p = position[i]
+        corner = position[i] - pad * width[i] - pad  # window's top-left cell
         for k in range(k_slots):
             neighbors[ii, k] = -1
         # one pass over the window: obstacle and agent channels of slot 0, and the K - 1 nearest other agents
         # (smallest (Manhattan rank, index) keys, kept sorted by insertion)
-        for a in range(area):
-            cell = p + win_offsets[i, a]
-            fov[ii, 0, 0, a] = obstacle[cell]
-            who = occupant[cell]
-            fov[ii, 0, 1, a] = who >= 0
-            if who >= 0 and a != centre:
-                key = key_base[a] + who
-                slot = k_slots - 1
-                if key < best[ii, slot]:
-                    while slot > 1 and key < best[ii, slot - 1]:
-                        best[ii, slot] = best[ii, slot - 1]
-                        neighbors[ii, slot] = neighbors[ii, slot - 1]
-                        slot -= 1
-                    best[ii, slot] = key
-                    neighbors[ii, slot] = who
+        for dr in range(side):
+            start = corner + dr * width[i]
+            for dc in range(side):
+                cell = start + dc
+                fov[ii, 0, 0, dr, dc] = obstacle[cell]
+                who = occupant[cell]
+                fov[ii, 0, 1, dr, dc] = who >= 0
+                if who >= 0 and who != i:
+                    key = key_base[dr * side + dc] + who
+                    slot = k_slots - 1
+                    if key < best[ii, slot]:
+                        while slot > 1 and key < best[ii, slot - 1]:
+                            best[ii, slot] = best[ii, slot - 1]
+                            neighbors[ii, slot] = neighbors[ii, slot - 1]
+                            slot -= 1
+                        best[ii, slot] = key
+                        neighbors[ii, slot] = who
         neighbors[ii, 0] = i
         for k in range(k_slots):
             j = neighbors[ii, k]
             if j < 0:
-                for c in range(3):
-                    for a in range(area):
-                        fov[ii, k, c, a] = 0.0
+                fov[ii, k] = 0.0
                 continue
             if k > 0:
-                for a in range(area):
-                    fov[ii, k, 0, a] = fov[ii, 0, 0, a]
-                    fov[ii, k, 1, a] = fov[ii, 0, 1, a]
-            base = hmap_minus_cell[j] + p
-            if relative:
-                reference = hmap[hmap_minus_cell[j] + position[j]]
-                for a in range(area):
-                    value = hmap[base + win_offsets[i, a]] - reference
-                    fov[ii, k, 2, a] = min(max(value, np.float32(-1.0)), np.float32(1.0))
-            else:
-                for a in range(area):
-                    fov[ii, k, 2, a] = hmap[base + win_offsets[i, a]]
+                fov[ii, k, 0] = fov[ii, 0, 0]
+                fov[ii, k, 1] = fov[ii, 0, 1]
+            base = hmap_minus_cell[j] + corner
+            reference = hmap[hmap_minus_cell[j] + position[j]] if relative else np.float32(0.0)
+            for dr in range(side):
+                start = base + dr * width[i]
+                for dc in range(side):
+                    value = hmap[start + dc]
+                    if relative:
+                        value = min(max(value - reference, np.float32(-1.0)), np.float32(1.0))
+                    fov[ii, k, 2, dr, dc] = value
 
 
 observe_fused = numba.njit(cache=True, nogil=True, parallel=True)(_observe_fused) if HAVE_NUMBA else None

@@ -9,7 +9,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn, tile_images
 
 from sb3_sacha.envs.config import N_ACTIONS
 from sb3_sacha.envs.episodes import BatchedEpisodes
@@ -26,6 +26,18 @@ def row_observation_space(num_neighbors: int, fov_size: int, num_rows: int, max_
     per_agent["group"] = spaces.Box(0, num_rows - 1, shape=(1,), dtype=np.int64)
     per_agent["position"] = spaces.Box(0, _INT_HIGH, shape=(2,), dtype=np.int64)
     return spaces.Dict(per_agent)
+
+
+def pad_images(images: Sequence[np.ndarray]) -> list[np.ndarray]:
+    """Pad RGB images of different sizes with white to a common size (for tiling)."""
+    height = max(image.shape[0] for image in images)
+    width = max(image.shape[1] for image in images)
+    padded = []
+    for image in images:
+        canvas = np.full((height, width, 3), 255, dtype=np.uint8)
+        canvas[: image.shape[0], : image.shape[1]] = image
+        padded.append(canvas)
+    return padded
 
 
 class AgentVecEnv(VecEnv):
@@ -52,6 +64,8 @@ class AgentVecEnv(VecEnv):
         for k, env in enumerate(self.envs):
             if not isinstance(env, POMAPFEnv):
                 raise TypeError(f"environment {k} is a {type(env).__name__}, AgentVecEnv needs POMAPFEnv instances")
+            if env.render_mode != first.render_mode:
+                raise ValueError(f"environment {k} has render_mode={env.render_mode!r}, environment 0 {first.render_mode!r}")
             settings = (env.fov_size, env.num_neighbors, env.heuristic_norm)
             if settings != (first.fov_size, first.num_neighbors, first.heuristic_norm):
                 raise ValueError(f"environment {k} has (fov_size, num_neighbors, heuristic_norm)={settings}, "
@@ -90,19 +104,20 @@ class AgentVecEnv(VecEnv):
             "position": world.positions(rows),
         }
 
-    def _new_instances(self, indices: np.ndarray) -> list:
+    def _new_instances(self, indices: np.ndarray, explicit_reset: bool = False) -> list:
+        """Next instances of environments ``indices``; seeds and options set for the next reset apply to ``reset()`` only."""
         instances = []
         for k in indices:
             env = self.envs[k]
             first_row = int(self.env_row_starts[k])
-            env._seed_rng(self._seeds[first_row])
-            instances.append(env.sample_episode(self._options[first_row] or None))
+            env._seed_rng(self._seeds[first_row] if explicit_reset else None)
+            instances.append(env.sample_episode((self._options[first_row] or None) if explicit_reset else None))
         return instances
 
     # ------------------------------------------------------------------ VecEnv API
     def reset(self) -> VecEnvObs:
         indices = np.arange(len(self.envs))
-        self._batch.set_instances(self._new_instances(indices), [env.rules for env in self.envs])
+        self._batch.set_instances(self._new_instances(indices, explicit_reset=True), [env.rules for env in self.envs])
         self._reset_seeds()
         self._reset_options()
         self._episode_start[:] = time.perf_counter()
@@ -150,7 +165,6 @@ class AgentVecEnv(VecEnv):
                 position += 1
         layout = batch.world.row_starts.copy(), batch.world.agent_counts.copy()
         batch.replace_instances(indices, self._new_instances(indices), [self.envs[b].rules for b in indices])
-        self._reset_seeds()
         self._episode_start[indices] = now
         if np.array_equal(layout[0], batch.world.row_starts) and np.array_equal(layout[1], batch.world.agent_counts):
             fresh = self._observe(rows)
@@ -209,6 +223,8 @@ class AgentVecEnv(VecEnv):
                 render_ansi(inst.grid, positions[world.row_starts[b] : world.row_starts[b] + inst.num_agents], inst.goals)
                 for b, inst in enumerate(world.instances)
             )
+        if mode == "rgb_array" and self.render_mode == "rgb_array":
+            return tile_images(pad_images(self.get_images()))
         return super().render(mode)
 
     # ------------------------------------------------------------------ live state

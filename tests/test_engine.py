@@ -1,0 +1,158 @@
+"""MAPF move rules (Section II): every collision case, and invariants under random play (hypothesis)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sb3_sacha.envs import GridBatch, make_instance, random_grid, sample_instance
+from sb3_sacha.envs.config import DOWN, LEFT, RIGHT, STAY, UP
+
+FREE_3x3 = np.zeros((3, 3), dtype=bool)
+
+
+def world_with(grid: np.ndarray, starts: list[tuple[int, int]], goals: list[tuple[int, int]] | None = None) -> GridBatch:
+    if goals is None:  # any distinct free cells will do when goals do not matter
+        free = np.argwhere(~grid)
+        goals = [tuple(free[-1 - k]) for k in range(len(starts))]
+    world = GridBatch(fov_size=3, num_neighbors=2)
+    world.set_instances([make_instance(grid, np.array(starts), np.array(goals))])
+    return world
+
+
+def step(world: GridBatch, actions: list[int]) -> tuple[list[tuple[int, int]], list[bool]]:
+    collided = world.step(np.array(actions))
+    return [tuple(map(int, p)) for p in world.positions()], collided.tolist()
+
+
+def test_border_and_obstacle_moves_are_cancelled() -> None:
+    grid = FREE_3x3.copy()
+    grid[1, 1] = True
+    world = world_with(grid, [(0, 0), (1, 0)])
+    positions, collided = step(world, [UP, RIGHT])  # leaves the map / enters the obstacle
+    assert positions == [(0, 0), (1, 0)]
+    assert collided == [True, True]
+
+
+def test_swap_is_an_edge_conflict_for_both() -> None:
+    world = world_with(FREE_3x3, [(0, 0), (0, 1)])
+    assert step(world, [RIGHT, LEFT]) == ([(0, 0), (0, 1)], [True, True])
+
+
+def test_vertex_conflict_cancels_every_mover_into_the_cell() -> None:
+    world = world_with(FREE_3x3, [(0, 0), (0, 2), (2, 1)])
+    assert step(world, [RIGHT, LEFT, STAY]) == ([(0, 0), (0, 2), (2, 1)], [True, True, False])
+
+
+def test_moving_into_a_staying_agent_is_cancelled_and_the_stayer_is_not_collided() -> None:
+    world = world_with(FREE_3x3, [(0, 0), (0, 1)])
+    assert step(world, [RIGHT, STAY]) == ([(0, 0), (0, 1)], [True, False])
+
+
+def test_blocking_chains_propagate() -> None:
+    world = world_with(FREE_3x3, [(0, 0), (0, 1), (0, 2)])
+    # the head runs into the border, so each follower is blocked by the agent in front of it
+    assert step(world, [RIGHT, RIGHT, RIGHT]) == ([(0, 0), (0, 1), (0, 2)], [True, True, True])
+
+
+def test_a_vertex_conflict_blocks_the_followers_behind_it() -> None:
+    world = world_with(FREE_3x3, [(0, 0), (0, 2), (1, 0)])
+    # agents 0 and 1 both target (0, 1); agent 2 follows agent 0 into (0, 0)
+    assert step(world, [RIGHT, LEFT, UP]) == ([(0, 0), (0, 2), (1, 0)], [True, True, True])
+
+
+def test_following_an_agent_that_moves_away_is_allowed() -> None:
+    world = world_with(FREE_3x3, [(0, 0), (0, 1)])
+    assert step(world, [RIGHT, RIGHT]) == ([(0, 1), (0, 2)], [False, False])
+
+
+def test_rotating_cycle_of_four_agents_is_allowed() -> None:
+    world = world_with(np.zeros((2, 2), dtype=bool), [(0, 0), (0, 1), (1, 1), (1, 0)], [(0, 1), (1, 1), (1, 0), (0, 0)])
+    assert step(world, [RIGHT, DOWN, LEFT, UP]) == ([(0, 1), (1, 1), (1, 0), (0, 0)], [False] * 4)
+
+
+def test_instances_do_not_interact_in_one_batch() -> None:
+    world = GridBatch(fov_size=3, num_neighbors=2)
+    first = make_instance(FREE_3x3, np.array([[0, 0]]), np.array([[0, 1]]))
+    second = make_instance(np.zeros((2, 4), dtype=bool), np.array([[0, 1]]), np.array([[1, 3]]))
+    world.set_instances([first, second])
+    # identical local cells would clash if the instances shared a map
+    assert step(world, [RIGHT, LEFT]) == ([(0, 1), (0, 0)], [False, False])
+
+
+def test_invalid_actions_raise() -> None:
+    world = world_with(FREE_3x3, [(0, 0)])
+    with pytest.raises(ValueError, match="shape"):
+        world.step(np.array([0, 1]))
+    with pytest.raises(ValueError, match=r"\[0, 4\]"):
+        world.step(np.array([5]))
+    with pytest.raises(ValueError, match="integers"):
+        world.step(np.array([0.5]))
+
+
+def test_bad_sizes_raise() -> None:
+    with pytest.raises(ValueError, match="odd"):
+        GridBatch(fov_size=8)
+    with pytest.raises(ValueError, match="num_neighbors"):
+        GridBatch(num_neighbors=0)
+    with pytest.raises(ValueError, match="heuristic_norm"):
+        GridBatch(heuristic_norm="max")
+
+
+@st.composite
+def random_batches(draw: st.DrawFn) -> tuple[GridBatch, np.random.Generator]:
+    seed = draw(st.integers(0, 2**31 - 1))
+    rng = np.random.default_rng(seed)
+    instances = []
+    for _ in range(draw(st.integers(1, 3))):
+        rows, cols = draw(st.integers(1, 8)), draw(st.integers(1, 8))
+        grid = random_grid(rows, cols, draw(st.floats(0.0, 0.5)), rng)
+        free = int((~grid).sum())
+        if free == 0:
+            grid[0, 0], free = False, 1
+        n = draw(st.integers(1, free))  # up to completely crowded maps
+        instances.append(make_instance(grid, *sample_instance(grid, n, rng)))
+    world = GridBatch(fov_size=draw(st.sampled_from([3, 5, 9])), num_neighbors=draw(st.integers(1, 4)))
+    world.set_instances(instances)
+    return world, rng
+
+
+@settings(max_examples=60, deadline=None)
+@given(random_batches())
+def test_random_play_keeps_every_step_a_valid_mapf_step(case: tuple[GridBatch, np.random.Generator]) -> None:
+    world, rng = case
+    inst_of = world.agent_instance
+    for _ in range(15):
+        before = world.positions()
+        world.step(rng.integers(0, 5, world.num_agents))
+        after = world.positions()
+        # one grid step at most, never onto an obstacle or off the map
+        assert np.all(np.abs(after - before).sum(axis=1) <= 1)
+        for b, inst in enumerate(world.instances):
+            mine = after[inst_of == b]
+            assert np.all((mine >= 0) & (mine < inst.shape))
+            assert not inst.grid[mine[:, 0], mine[:, 1]].any()
+            # no shared cell
+            assert len({tuple(p) for p in mine}) == len(mine)
+            # no swap: no pair exchanged cells
+            old = before[inst_of == b]
+            moved_from = {(tuple(o), tuple(a)) for o, a in zip(old, mine) if tuple(o) != tuple(a)}
+            assert not any((a, o) in moved_from for o, a in moved_from)
+
+
+@settings(max_examples=40, deadline=None)
+@given(random_batches())
+def test_compiled_observation_equals_the_numpy_reference(case: tuple[GridBatch, np.random.Generator]) -> None:
+    world, rng = case
+    for _ in range(5):
+        world.step(rng.integers(0, 5, world.num_agents))
+        fov, neighbors = world.observe()
+        ref_fov, ref_neighbors = world.observe_numpy()
+        np.testing.assert_array_equal(neighbors, ref_neighbors)
+        np.testing.assert_array_equal(fov, ref_fov)
+        rows = rng.choice(world.num_agents, size=max(1, world.num_agents // 2), replace=False)
+        sub_fov, sub_neighbors = world.observe(rows)
+        np.testing.assert_array_equal(sub_fov, fov[rows])
+        np.testing.assert_array_equal(sub_neighbors, neighbors[rows])
