@@ -70,6 +70,22 @@ def time_pogema(steps: int) -> float | None:
     return steps * 64 / (time.perf_counter() - start)
 
 
+def time_bfs(repeats: int = 20) -> float | None:
+    """Milliseconds to compute the heuristic maps of 64 agents on warehouse-10-20-10-2-1 (needs the MovingAI map)."""
+    from sb3_sacha.envs import load_map, sample_instance, shortest_path_distances
+
+    try:
+        grid = load_map("warehouse-10-20-10-2-1")
+    except FileNotFoundError:
+        return None
+    _, goals = sample_instance(grid, 64, np.random.default_rng(0))
+    shortest_path_distances(grid, goals)  # compile / warm up
+    start = time.perf_counter()
+    for _ in range(repeats):
+        shortest_path_distances(grid, goals)
+    return (time.perf_counter() - start) / repeats * 1e3
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=2000, help="environment steps per measurement")
@@ -89,6 +105,11 @@ def main() -> None:
     figures = (("POMAPFEnv, 1 instance x 64 agents:", single, 2), ("AgentVecEnv, 16 instances x 64 agents:", batched, 10))
     for label, value, goal in figures:
         print(f"{label:40s} {value:>11,.0f} agent-steps/s  ({value / reference:5.2f}x reference, goal >= {goal}x)")
+    bfs = time_bfs()
+    if bfs is None:
+        print("BFS: warehouse-10-20-10-2-1 not found (set SB3_SACHA_MAPS)")
+    else:
+        print(f"BFS heuristic maps, 64 agents on warehouse-10-20-10-2-1: {bfs:.1f} ms (goal <= 50 ms)")
 
 
 if __name__ == "__main__":
