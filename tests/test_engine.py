@@ -156,3 +156,18 @@ def test_compiled_observation_equals_the_numpy_reference(case: tuple[GridBatch, 
         sub_fov, sub_neighbors = world.observe(rows)
         np.testing.assert_array_equal(sub_fov, fov[rows])
         np.testing.assert_array_equal(sub_neighbors, neighbors[rows])
+
+
+def test_replacing_an_instance_by_a_larger_one_keeps_the_other_instances_state() -> None:
+    world = GridBatch(fov_size=3, num_neighbors=2)
+    first = make_instance(FREE_3x3, np.array([[0, 0], [2, 2]]), np.array([[0, 2], [2, 0]]))
+    second = make_instance(FREE_3x3, np.array([[1, 1]]), np.array([[0, 0]]))
+    world.set_instances([first, second])
+    world.step(np.array([RIGHT, LEFT, UP]))
+    starts, goals = np.array([[4, 5], [0, 0], [2, 3]]), np.array([[0, 5], [4, 0], [3, 3]])
+    larger = make_instance(np.zeros((5, 6), dtype=bool), starts, goals)
+    world.replace_instances([1], [larger])
+    np.testing.assert_array_equal(world.positions(), [[0, 1], [2, 1], [4, 5], [0, 0], [2, 3]])
+    assert world.agent_counts.tolist() == [2, 3]
+    # occupancy follows the kept agents: 0 and 1 both moving into (1, 1) is a vertex conflict
+    assert step(world, [DOWN, UP, STAY, STAY, STAY])[1] == [True, True, False, False, False]

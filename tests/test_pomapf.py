@@ -289,3 +289,25 @@ def test_render_modes() -> None:
     image = rgb_env.render()
     assert image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] == 3
     assert image.shape[1] == 5 * image.shape[0]
+
+
+def test_episode_counters_survive_a_neighbouring_instance_changing_size() -> None:
+    from sb3_sacha.envs.engine import make_instance
+    from sb3_sacha.envs.episodes import BatchedEpisodes, EpisodeRules
+
+    batch = BatchedEpisodes(fov_size=3, num_neighbors=2)
+    corridor = make_instance(CORRIDOR, np.array([[0, 0]]), np.array([[0, 2]]))
+    other = make_instance(np.zeros((2, 2), dtype=bool), np.array([[0, 0]]), np.array([[1, 1]]))
+    rules = EpisodeRules(hurl_lambda=1.0)
+    batch.set_instances([other, corridor], [rules, rules])
+    batch.step(np.array([STAY, RIGHT]))
+    batch.step(np.array([STAY, LEFT]))  # the corridor agent moved twice: return -0.15
+    bigger = make_instance(np.zeros((3, 3), dtype=bool), np.array([[0, 0], [2, 2]]), np.array([[2, 2], [0, 0]]))
+    batch.replace_instances([0], [bigger], [rules])
+    assert batch.steps.tolist() == [0, 2]
+    np.testing.assert_allclose(batch.returns, [0.0, 0.0, -0.15])
+    batch.step(np.array([STAY, STAY, RIGHT]))
+    _, terminated, _, _ = batch.step(np.array([STAY, STAY, RIGHT]))
+    assert terminated.tolist() == [False, True]  # the corridor agent reaches its goal at its episode's step 4
+    assert batch.metrics(1)["steps"] == 4
+    assert batch.metrics(1)["completion_times"].tolist() == [4]

@@ -94,12 +94,19 @@ class GridBatch:
             self.instances[b].shape == inst.shape and self.instances[b].num_agents == inst.num_agents
             for b, inst in zip(indices, instances)
         )
+        if not same:  # rebuild the layout, keeping where the agents of the other instances stand
+            replaced = set(indices)
+            positions = self.positions()
+            kept = {b: positions[self.row_starts[b] : self.row_starts[b] + self.agent_counts[b]]
+                    for b in range(self.num_instances) if b not in replaced}
+            for b, inst in zip(indices, instances):
+                self.instances[b] = inst
+            self._build_layout()
+            for b, cells in kept.items():
+                self._place(b, cells)
+            return
         for b, inst in zip(indices, instances):
             self.instances[b] = inst
-        if not same:
-            self._build_layout()
-            return
-        for b in indices:
             self._write_instance(b)
 
     def _build_layout(self) -> None:
@@ -172,6 +179,13 @@ class GridBatch:
         self.position[agents] = self._to_cell(b, inst.starts)
         self.goal[agents] = self._to_cell(b, inst.goals)
         self._occupant[self.position[agents]] = np.arange(r0, r0 + inst.num_agents)
+
+    def _place(self, b: int, cells: np.ndarray) -> None:
+        """Move the agents of instance ``b`` to ``cells`` (row, col)."""
+        agents = slice(self.row_starts[b], self.row_starts[b] + self.agent_counts[b])
+        self._occupant[self.position[agents]] = -1
+        self.position[agents] = self._to_cell(b, cells)
+        self._occupant[self.position[agents]] = np.arange(agents.start, agents.stop)
 
     def _to_cell(self, b: int, rc: np.ndarray) -> np.ndarray:
         wp = self.padded_shapes[b, 1]
