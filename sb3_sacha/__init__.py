@@ -3,10 +3,20 @@
 import os
 
 from sb3_sacha.envs import AgentVecEnv, AgentVectorEnv, POMAPFEnv, register_envs
+from sb3_sacha.sacha import SACHA, AttnCommPolicy, AttnPolicy, HeuristicAttentionExtractor
 
 with open(os.path.join(os.path.dirname(__file__), "version.txt")) as _file_handler:
     __version__ = _file_handler.read().strip()
 
 register_envs()
 
-__all__ = ["AgentVecEnv", "AgentVectorEnv", "POMAPFEnv", "__version__"]
+__all__ = [
+    "SACHA",
+    "AgentVecEnv",
+    "AgentVectorEnv",
+    "AttnCommPolicy",
+    "AttnPolicy",
+    "HeuristicAttentionExtractor",
+    "POMAPFEnv",
+    "__version__",
+]

@@ -162,6 +162,7 @@ class AgentVecEnv(VecEnv):
                 info["episode"] = {"r": float(metrics["returns"][k]), "l": episode_length, "t": elapsed}
                 info["episode_metrics"] = metrics
                 info["completion_time"] = int(metrics["completion_times"][k])
+                info["is_success"] = metrics["success"]  # SB3 logs rollout/success_rate from it
                 position += 1
         layout = batch.world.row_starts.copy(), batch.world.agent_counts.copy()
         batch.replace_instances(indices, self._new_instances(indices), [self.envs[b].rules for b in indices])

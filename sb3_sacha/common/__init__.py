@@ -1,0 +1,1 @@
+"""Building blocks shared by the algorithms: network layers and the multi-agent replay buffer."""

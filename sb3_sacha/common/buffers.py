@@ -1,0 +1,178 @@
+"""Multi-agent replay buffer: one entry per vector step holding every agent row, in compact storage."""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.buffers import BaseBuffer
+
+#: observation keys stored by the buffer (the AgentVecEnv row observation)
+_INDEX_KEYS = ("neighbors", "neighbor_rows", "group", "position")
+
+
+class MultiAgentObservation(NamedTuple):
+    """Observations of a batch of rows as tensors (the AgentVecEnv row layout)."""
+
+    fov: th.Tensor  # (B, K, 3, L, L) float32
+    slot_mask: th.Tensor  # (B, K) float32
+    neighbor_rows: th.Tensor  # (B, K) long, row within the sampled step (-1 empty)
+    group: th.Tensor  # (B,) long
+    position: th.Tensor  # (B, 2) long
+
+
+class MultiAgentReplaySamples(NamedTuple):
+    """A batch of whole vector steps: ``steps`` x ``rows`` agent transitions, rows of one step contiguous."""
+
+    observations: MultiAgentObservation
+    next_observations: MultiAgentObservation
+    actions: th.Tensor  # (B,) long
+    rewards: th.Tensor  # (B,)
+    dones: th.Tensor  # (B,) 1 where the episode terminated (not on truncation)
+    hidden: th.Tensor  # (B, H) memory state before the observation
+    weights: th.Tensor  # (B,) 1 / M(e), normalised to mean 1 (Eq. 4's per-experience average)
+    rows_per_step: int
+
+
+class _ObservationStore:
+    """Compact arrays for one set of observations: binary channels uint8, heuristic float16, indices small ints."""
+
+    def __init__(self, size: int, rows: int, slots: int, side: int) -> None:
+        self.binary = np.zeros((size, rows, slots, 2, side, side), dtype=np.uint8)
+        self.heuristic = np.zeros((size, rows, slots, side, side), dtype=np.float16)
+        self.neighbor_rows = np.zeros((size, rows, slots), dtype=np.int32)
+        self.group = np.zeros((size, rows), dtype=np.int32)
+        self.position = np.zeros((size, rows, 2), dtype=np.int32)
+
+    def write(self, index: int, obs: dict[str, np.ndarray]) -> None:
+        fov = obs["fov"]
+        self.binary[index] = fov[:, :, :2]
+        self.heuristic[index] = fov[:, :, 2]
+        self.neighbor_rows[index] = obs["neighbor_rows"]
+        self.group[index] = obs["group"].reshape(-1)
+        self.position[index] = obs["position"]
+
+    def read(self, steps: np.ndarray, device: th.device) -> MultiAgentObservation:
+        binary = th.as_tensor(self.binary[steps], device=device)
+        heuristic = th.as_tensor(self.heuristic[steps], device=device)
+        fov = th.cat([binary.float(), heuristic.float().unsqueeze(-3)], dim=-3)
+        fov = fov.flatten(0, 1)  # (steps * rows, K, 3, L, L)
+        rows = self.binary.shape[1]
+        neighbor_rows = self.neighbor_rows[steps]
+        # rows of the sampled steps are laid out step after step: shift each step's row indices
+        offset = (np.arange(len(steps)) * rows)[:, None, None]
+        gathered_rows = np.where(neighbor_rows >= 0, neighbor_rows + offset, -1).reshape(-1, neighbor_rows.shape[-1])
+        group = (self.group[steps] + offset[:, :, 0]).reshape(-1)
+        return MultiAgentObservation(
+            fov=fov,
+            slot_mask=th.as_tensor(gathered_rows >= 0, device=device).float(),
+            neighbor_rows=th.as_tensor(gathered_rows, device=device).long(),
+            group=th.as_tensor(group, device=device).long(),
+            position=th.as_tensor(self.position[steps].reshape(-1, 2), device=device).long(),
+        )
+
+    @property
+    def nbytes(self) -> int:
+        return sum(a.nbytes for a in (self.binary, self.heuristic, self.neighbor_rows, self.group, self.position))
+
+
+class MultiAgentReplayBuffer(BaseBuffer):
+    """Replay buffer of whole vector steps of an :class:`~sb3_sacha.envs.AgentVecEnv`.
+
+    Sampling draws vector steps and returns all their rows, so the critic can gather each agent's neighbours'
+    actions and next actions, and the communication layer whole instances, from the same time step. The memory
+    (GRU) state before each observation is stored with the transition (stored-state recurrent replay).
+
+    :param buffer_size: capacity in agent transitions (as in SB3: divided by the number of rows).
+    :param hidden_size: size of the stored memory state (0 = none).
+    """
+
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Dict,
+        action_space: spaces.Space,
+        device: th.device | str = "auto",
+        n_envs: int = 1,
+        optimize_memory_usage: bool = False,
+        handle_timeout_termination: bool = True,
+        hidden_size: int = 0,
+    ) -> None:
+        super().__init__(buffer_size, observation_space, action_space, device, n_envs=n_envs)
+        if optimize_memory_usage:
+            raise ValueError("optimize_memory_usage is not supported by MultiAgentReplayBuffer")
+        if not isinstance(observation_space, spaces.Dict) or "fov" not in observation_space.spaces:
+            raise ValueError("MultiAgentReplayBuffer needs the AgentVecEnv row observation space (a Dict with 'fov')")
+        slots, _, side, _ = observation_space["fov"].shape
+        self.buffer_size = max(buffer_size // n_envs, 2)
+        self.hidden_size = hidden_size
+        self.handle_timeout_termination = handle_timeout_termination
+        self.observations = _ObservationStore(self.buffer_size, n_envs, slots, side)
+        self.next_observations = _ObservationStore(self.buffer_size, n_envs, slots, side)
+        self.actions = np.zeros((self.buffer_size, n_envs), dtype=np.uint8)
+        self.rewards = np.zeros((self.buffer_size, n_envs), dtype=np.float32)
+        self.dones = np.zeros((self.buffer_size, n_envs), dtype=np.bool_)
+        self.timeouts = np.zeros((self.buffer_size, n_envs), dtype=np.bool_)
+        self.hidden = np.zeros((self.buffer_size, n_envs, hidden_size), dtype=np.float16)
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes held by the buffer."""
+        arrays = (self.actions, self.rewards, self.dones, self.timeouts, self.hidden)
+        return self.observations.nbytes + self.next_observations.nbytes + sum(a.nbytes for a in arrays)
+
+    @property
+    def bytes_per_transition(self) -> float:
+        return self.nbytes / (self.buffer_size * self.n_envs)
+
+    def add(  # type: ignore[override]
+        self,
+        obs: dict[str, np.ndarray],
+        next_obs: dict[str, np.ndarray],
+        action: np.ndarray,
+        reward: np.ndarray,
+        done: np.ndarray,
+        infos: list[dict[str, Any]],
+        hidden: np.ndarray | None = None,
+    ) -> None:
+        self.observations.write(self.pos, obs)
+        self.next_observations.write(self.pos, next_obs)
+        self.actions[self.pos] = np.asarray(action).reshape(-1)
+        self.rewards[self.pos] = reward
+        self.dones[self.pos] = done
+        if self.handle_timeout_termination:
+            self.timeouts[self.pos] = [info.get("TimeLimit.truncated", False) for info in infos]
+        if self.hidden_size and hidden is not None:
+            self.hidden[self.pos] = hidden
+        self.pos += 1
+        if self.pos == self.buffer_size:
+            self.full = True
+            self.pos = 0
+
+    def sample(self, batch_size: int, env: Any = None) -> MultiAgentReplaySamples:  # type: ignore[override]
+        """Sample ``max(1, batch_size // rows)`` vector steps and return all their rows."""
+        upper = self.buffer_size if self.full else self.pos
+        if upper == 0:
+            raise RuntimeError("the replay buffer is empty")
+        steps = np.random.randint(0, upper, size=max(1, batch_size // self.n_envs))
+        return self._get_samples(steps)
+
+    def _get_samples(self, steps: np.ndarray, env: Any = None) -> MultiAgentReplaySamples:  # type: ignore[override]
+        obs = self.observations.read(steps, self.device)
+        next_obs = self.next_observations.read(steps, self.device)
+        dones = self.dones[steps] & ~self.timeouts[steps]
+        group = obs.group.cpu().numpy()
+        counts = np.bincount(group, minlength=group.max() + 1)[group].astype(np.float32)
+        weights = (1.0 / counts) / np.mean(1.0 / counts)
+        return MultiAgentReplaySamples(
+            observations=obs,
+            next_observations=next_obs,
+            actions=self.to_torch(self.actions[steps].reshape(-1).astype(np.int64)),
+            rewards=self.to_torch(self.rewards[steps].reshape(-1)),
+            dones=self.to_torch(dones.reshape(-1).astype(np.float32)),
+            hidden=self.to_torch(self.hidden[steps].reshape(len(steps) * self.n_envs, -1).astype(np.float32)),
+            weights=self.to_torch(weights),
+            rows_per_step=self.n_envs,
+        )

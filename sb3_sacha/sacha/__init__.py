@@ -1,0 +1,6 @@
+"""SACHA and SACHA(C): the algorithm and its policies."""
+
+from sb3_sacha.sacha.policies import AttnCommPolicy, AttnPolicy, HeuristicAttentionExtractor, SACHAPolicy
+from sb3_sacha.sacha.sacha import SACHA
+
+__all__ = ["SACHA", "AttnCommPolicy", "AttnPolicy", "HeuristicAttentionExtractor", "SACHAPolicy"]

@@ -1,0 +1,286 @@
+"""SACHA's policies (Section IV-C/D): heuristic-attention actor, optional GCN communication, agent-centred critic."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from stable_baselines3.common.type_aliases import Schedule
+from torch import nn
+from torch.nn import functional as F
+
+from sb3_sacha.common.buffers import MultiAgentObservation
+from sb3_sacha.common.layers import GraphConvolution, SlotAttention, SlotEncoder, observation_graph
+
+N_ACTIONS = 5
+
+#: Named size presets: ``"cpu"`` (the default, sized for a 2-core CPU) and ``"paper"`` (the authors' widths).
+PRESETS: dict[str, dict[str, Any]] = {
+    "cpu": {"channels": 32, "residual_blocks": 0, "features_dim": 128, "num_heads": 2},
+    "paper": {"channels": 128, "residual_blocks": 3, "features_dim": 256, "num_heads": 2},
+}
+
+
+def to_observation(obs: dict[str, np.ndarray] | dict[str, th.Tensor], device: th.device) -> MultiAgentObservation:
+    """Rows of an AgentVecEnv observation (or one POMAPFEnv observation) as tensors."""
+
+    def tensor(value: Any, dtype: th.dtype) -> th.Tensor:
+        return th.as_tensor(np.asarray(value) if not isinstance(value, th.Tensor) else value, device=device).to(dtype)
+
+    fov = tensor(obs["fov"], th.float32)
+    rows = fov.shape[0]
+    if "neighbor_rows" in obs:
+        neighbor_rows = tensor(obs["neighbor_rows"], th.long)
+        group = tensor(obs["group"], th.long).reshape(-1)
+        position = tensor(obs["position"], th.long)
+    else:  # a single POMAPFEnv instance: its agent indices are the rows
+        neighbor_rows = tensor(obs["neighbors"], th.long)
+        group = th.zeros(rows, dtype=th.long, device=device)
+        position = th.full((rows, 2), -1, dtype=th.long, device=device)
+    return MultiAgentObservation(fov, (neighbor_rows >= 0).float(), neighbor_rows, group, position)
+
+
+class HeuristicAttentionExtractor(BaseFeaturesExtractor):
+    """The actor's observation encoder: shared conv encoder per slot, GRU memory, masked multi-head attention.
+
+    ``o_i`` is the sum of the attended slot features (Section IV-C). The GRU runs on the agent's own slot, so the
+    memory is per agent; it persists across steps (passed in and out explicitly) and resets at episode start.
+
+    :param observation_space: the AgentVecEnv row space (a Dict with ``fov`` of shape (K, 3, L, L)).
+    :param features_dim: size of slot encodings, memory and ``o_i``.
+    :param channels: convolution width. :param residual_blocks: residual blocks (0 = plain two-layer stack).
+    :param num_heads: attention heads. :param memory: use the GRU memory.
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Dict,
+        features_dim: int = 128,
+        channels: int = 32,
+        residual_blocks: int = 0,
+        num_heads: int = 2,
+        memory: bool = True,
+    ) -> None:
+        super().__init__(observation_space, features_dim)
+        side = observation_space["fov"].shape[-1]
+        self.encoder = SlotEncoder(side, channels, residual_blocks, features_dim)
+        self.memory = nn.GRUCell(features_dim, features_dim) if memory else None
+        self.attention = SlotAttention(features_dim, num_heads)
+
+    @property
+    def hidden_size(self) -> int:
+        return self.features_dim if self.memory is not None else 0
+
+    def forward_memory(self, obs: MultiAgentObservation, hidden: th.Tensor | None) -> tuple[th.Tensor, th.Tensor | None]:
+        """Return ``o_i`` (B, D) and the next memory state (B, D) (None without memory)."""
+        tokens = self.encoder(obs.fov)
+        next_hidden = None
+        if self.memory is not None:
+            if hidden is None:
+                hidden = tokens.new_zeros(tokens.shape[0], self.features_dim)
+            next_hidden = self.memory(tokens[:, 0], hidden)
+            tokens = th.cat([next_hidden.unsqueeze(1), tokens[:, 1:]], dim=1)
+        return self.attention(tokens, obs.slot_mask), next_hidden
+
+    def forward(self, observations: dict[str, th.Tensor]) -> th.Tensor:  # type: ignore[override]
+        """SB3 entry point (no memory carried): features of the rows in ``observations``."""
+        return self.forward_memory(to_observation(observations, observations["fov"].device), None)[0]
+
+
+def mlp(in_dim: int, hidden: int, out_dim: int) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(in_dim, hidden), nn.ReLU(), nn.Linear(hidden, out_dim))
+
+
+class SACHAActor(nn.Module):
+    """Policy network: features extractor, optional GCN communication (Eq. 2), decoder to 5 action logits."""
+
+    def __init__(self, extractor: HeuristicAttentionExtractor, communication: bool = False, gcn_layers: int = 2,
+                 gcn_activation: type[nn.Module] = nn.Sigmoid) -> None:
+        super().__init__()
+        self.extractor = extractor
+        dim = extractor.features_dim
+        self.radius = extractor._observation_space["fov"].shape[-1] // 2
+        self.communication = GraphConvolution(dim, gcn_layers, gcn_activation) if communication else None
+        # with communication the decoder reads o_i and its GCN output o^_i side by side (docs/algorithm.md)
+        self.decoder = mlp(2 * dim if communication else dim, dim, N_ACTIONS)
+
+    def forward(self, obs: MultiAgentObservation, hidden: th.Tensor | None) -> tuple[th.Tensor, th.Tensor | None]:
+        """Return action logits (B, 5) and the next memory state."""
+        features, next_hidden = self.extractor.forward_memory(obs, hidden)
+        if self.communication is not None:
+            if bool((obs.position < 0).any()):
+                raise ValueError("the communication policy needs the rows' positions: use an AgentVecEnv observation")
+            adjacency = observation_graph(obs.position, obs.group, self.radius)
+            features = th.cat([features, self.communication(features, adjacency)], dim=-1)
+        return self.decoder(features), next_hidden
+
+
+class AgentCentredCritic(nn.Module):
+    """Q_i(o_i, ., a_N(i)) in R^5 from agent i's subgroup only (Section IV-C/E).
+
+    Each slot k of i's observation (member k's heuristic map in i's window) is encoded; the tokens of the other
+    members carry their one-hot actions; multi-head attention combines them and the decoder outputs one Q-value
+    per own action, so the counterfactual baseline (Eq. 6) costs one forward pass. ``n_critics`` heads (twin
+    critics) share the slot encoder.
+    """
+
+    def __init__(self, fov_size: int, features_dim: int = 128, channels: int = 32, residual_blocks: int = 0,
+                 num_heads: int = 2, n_critics: int = 2) -> None:
+        super().__init__()
+        self.encoder = SlotEncoder(fov_size, channels, residual_blocks, features_dim)
+        self.n_critics = n_critics
+        self.action_tokens = nn.ModuleList(nn.Linear(features_dim + N_ACTIONS, features_dim) for _ in range(n_critics))
+        self.attentions = nn.ModuleList(SlotAttention(features_dim, num_heads) for _ in range(n_critics))
+        self.decoders = nn.ModuleList(mlp(features_dim, features_dim, N_ACTIONS) for _ in range(n_critics))
+
+    def forward(self, obs: MultiAgentObservation, neighbor_actions: th.Tensor) -> th.Tensor:
+        """neighbor_actions (B, K, 5) one-hot (zero for slot 0 and empty slots) -> (n_critics, B, 5)."""
+        tokens = th.cat([self.encoder(obs.fov), neighbor_actions], dim=-1)
+        return th.stack([
+            decoder(attention(th.relu(embed(tokens)), obs.slot_mask))
+            for embed, attention, decoder in zip(self.action_tokens, self.attentions, self.decoders)
+        ])
+
+
+def neighbor_action_onehot(actions: th.Tensor, obs: MultiAgentObservation) -> th.Tensor:
+    """(B, K, 5) one-hot actions of each row's neighbours (gathered within the batch), zero for self and empty."""
+    rows = obs.neighbor_rows.clamp(min=0)
+    onehot = F.one_hot(actions[rows], N_ACTIONS).float() * obs.slot_mask.unsqueeze(-1)
+    onehot[:, 0] = 0.0
+    return onehot
+
+
+class SACHAPolicy(BasePolicy):
+    """Actor, twin agent-centred critics and their Polyak target; ``predict`` carries the GRU memory in ``state``.
+
+    :param preset: ``"cpu"`` (default) or ``"paper"`` sizes; explicit ``features_extractor_kwargs`` override it.
+    :param communication: add the GCN communication module (SACHA(C)).
+    :param share_features_extractor: give the critic the actor's slot encoder (detached) instead of its own.
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Dict,
+        action_space: spaces.Discrete,
+        lr_schedule: Schedule,
+        preset: str = "cpu",
+        features_extractor_class: type[HeuristicAttentionExtractor] = HeuristicAttentionExtractor,
+        features_extractor_kwargs: dict[str, Any] | None = None,
+        n_critics: int = 2,
+        communication: bool = False,
+        gcn_layers: int = 2,
+        gcn_activation: type[nn.Module] = nn.Sigmoid,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+        normalize_images: bool = False,
+    ) -> None:
+        if preset not in PRESETS:
+            raise ValueError(f"unknown preset {preset!r}; known: {sorted(PRESETS)}")
+        kwargs = {**PRESETS[preset], **(features_extractor_kwargs or {})}
+        super().__init__(
+            observation_space,
+            action_space,
+            features_extractor_class,
+            kwargs,
+            optimizer_class=optimizer_class,
+            optimizer_kwargs=optimizer_kwargs,
+            normalize_images=False,
+        )
+        self.preset = preset
+        self.n_critics = n_critics
+        self.communication = communication
+        self.gcn_layers = gcn_layers
+        self.gcn_activation = gcn_activation
+        self._build(lr_schedule)
+
+    def _build(self, lr_schedule: Schedule) -> None:
+        extractor = self.features_extractor_class(self.observation_space, **self.features_extractor_kwargs)
+        self.actor = SACHAActor(extractor, self.communication, self.gcn_layers, self.gcn_activation)
+        critic_kwargs = {key: self.features_extractor_kwargs[key]
+                         for key in ("features_dim", "channels", "residual_blocks", "num_heads")
+                         if key in self.features_extractor_kwargs}
+        side = self.observation_space["fov"].shape[-1]
+        self.critic = AgentCentredCritic(side, n_critics=self.n_critics, **critic_kwargs)
+        self.critic_target = AgentCentredCritic(side, n_critics=self.n_critics, **critic_kwargs)
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.critic_target.train(False)
+        self.actor.optimizer = self.optimizer_class(self.actor.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
+        self.critic.optimizer = self.optimizer_class(self.critic.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
+
+    @property
+    def hidden_size(self) -> int:
+        return self.actor.extractor.hidden_size
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            lr_schedule=self._dummy_schedule,  # not needed to load the policy alone
+            preset=self.preset,
+            features_extractor_class=self.features_extractor_class,
+            features_extractor_kwargs=self.features_extractor_kwargs,
+            n_critics=self.n_critics,
+            communication=self.communication,
+            gcn_layers=self.gcn_layers,
+            gcn_activation=self.gcn_activation,
+            optimizer_class=self.optimizer_class,
+            optimizer_kwargs=self.optimizer_kwargs,
+        )
+        return data
+
+    def set_training_mode(self, mode: bool) -> None:
+        self.actor.train(mode)
+        self.critic.train(mode)
+        self.training = mode
+
+    def forward(self, obs: dict[str, th.Tensor], deterministic: bool = False) -> th.Tensor:  # type: ignore[override]
+        return self._predict(obs, deterministic)
+
+    def _predict(self, observation: Any, deterministic: bool = False) -> th.Tensor:  # type: ignore[override]
+        logits, _ = self.actor(to_observation(observation, self.device), None)
+        return self.select(logits, deterministic)
+
+    @staticmethod
+    def select(logits: th.Tensor, deterministic: bool) -> th.Tensor:
+        if deterministic:
+            return logits.argmax(dim=-1)
+        return th.distributions.Categorical(logits=logits).sample()
+
+    def predict(  # type: ignore[override]
+        self,
+        observation: dict[str, np.ndarray],
+        state: np.ndarray | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """One action per row; ``state`` is the (rows, H) memory, zeroed where ``episode_start`` is set."""
+        self.set_training_mode(False)
+        obs = to_observation(observation, self.device)
+        rows = obs.fov.shape[0]
+        hidden = None
+        if self.hidden_size:
+            hidden = th.zeros(rows, self.hidden_size, device=self.device)
+            if state is not None:
+                hidden = th.as_tensor(np.asarray(state), device=self.device, dtype=th.float32).reshape(rows, -1).clone()
+                if episode_start is not None:
+                    hidden[th.as_tensor(np.asarray(episode_start, dtype=bool), device=self.device)] = 0.0
+        with th.no_grad():
+            logits, next_hidden = self.actor(obs, hidden)
+            actions = self.select(logits, deterministic)
+        next_state = next_hidden.cpu().numpy() if next_hidden is not None else None
+        return actions.cpu().numpy(), next_state
+
+
+class AttnPolicy(SACHAPolicy):
+    """SACHA: heuristic-based attention in actor and critic, no communication."""
+
+
+class AttnCommPolicy(SACHAPolicy):
+    """SACHA(C): SACHA with the two-layer GCN communication module (Eq. 2)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("communication", True)
+        super().__init__(*args, **kwargs)

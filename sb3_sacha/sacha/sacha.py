@@ -1,0 +1,283 @@
+"""SACHA: discrete multi-agent soft actor-critic with heuristic-based attention (Lin & Ma, RA-L 2023)."""
+
+from __future__ import annotations
+
+import io
+import pathlib
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.save_util import load_from_pkl
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.utils import polyak_update
+from torch.nn import functional as F
+
+from sb3_sacha.common.buffers import MultiAgentReplayBuffer
+from sb3_sacha.envs.pomapf import POMAPFEnv
+from sb3_sacha.envs.registration import make_pomapf
+from sb3_sacha.envs.vec_env import AgentVecEnv
+from sb3_sacha.sacha import losses
+from sb3_sacha.sacha.policies import AttnCommPolicy, AttnPolicy, SACHAPolicy, neighbor_action_onehot, to_observation
+
+SelfSACHA = TypeVar("SelfSACHA", bound="SACHA")
+ACTOR_LOSSES = ("expected", "counterfactual")
+
+
+def as_agent_vec_env(env: GymEnv | str | None) -> Any:
+    """Wrap a MAPF environment (or a registered id) into an :class:`AgentVecEnv`; VecEnvs pass through."""
+    if env is None:
+        return None
+    if isinstance(env, str):
+        return AgentVecEnv([lambda: make_pomapf(env)])
+    if isinstance(env, POMAPFEnv):
+        return AgentVecEnv([lambda: env])
+    return env
+
+
+class SACHA(OffPolicyAlgorithm):
+    """Soft Actor-Critic with Heuristic-Based Attention for partially observable MAPF.
+
+    Every agent is a row of an :class:`~sb3_sacha.envs.AgentVecEnv`; ``num_timesteps`` counts agent-steps. The
+    replay buffer stores whole vector steps, so the agent-centred critic sees the neighbours' actions and the
+    communication module whole instances of the same step.
+
+    :param policy: ``"AttnPolicy"`` (SACHA), ``"AttnCommPolicy"`` (SACHA(C)) or a :class:`SACHAPolicy` subclass.
+    :param env: an AgentVecEnv, a POMAPFEnv, or a registered id such as ``"POMAPF-v0"``.
+    :param ent_coef: entropy temperature alpha: a float, or ``"auto"`` / ``"auto_<init>"`` to learn it.
+    :param target_entropy: entropy the learned temperature aims at; ``"auto"`` = 0.3 * ln(5) (docs/algorithm.md).
+    :param actor_loss: ``"expected"`` (exact discrete expectation) or ``"counterfactual"`` (Eq. 5 with Eq. 6).
+    :param target_update_interval: gradient steps between Polyak updates of the target critic.
+    Other parameters as in SB3's SAC; ``buffer_size``, ``learning_starts`` and ``batch_size`` count agent rows.
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"AttnPolicy": AttnPolicy, "AttnCommPolicy": AttnCommPolicy}
+    policy: SACHAPolicy
+
+    def __init__(
+        self,
+        policy: str | type[SACHAPolicy],
+        env: GymEnv | str | None,
+        learning_rate: float | Schedule = 3e-4,
+        buffer_size: int = 1_000_000,
+        learning_starts: int = 2_000,
+        batch_size: int = 256,
+        tau: float = 0.005,
+        gamma: float = 0.99,
+        train_freq: int | tuple[int, str] = 1,
+        gradient_steps: int = 1,
+        ent_coef: str | float = "auto_0.05",
+        target_entropy: str | float = "auto",
+        actor_loss: str = "expected",
+        target_update_interval: int = 1,
+        replay_buffer_kwargs: dict[str, Any] | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ) -> None:
+        if actor_loss not in ACTOR_LOSSES:
+            raise ValueError(f"actor_loss must be one of {ACTOR_LOSSES}, got {actor_loss!r}")
+        super().__init__(
+            policy,
+            as_agent_vec_env(env),
+            learning_rate,
+            buffer_size,
+            learning_starts,
+            batch_size,
+            tau,
+            gamma,
+            train_freq,
+            gradient_steps,
+            replay_buffer_class=MultiAgentReplayBuffer,
+            replay_buffer_kwargs=replay_buffer_kwargs,
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            device=device,
+            seed=seed,
+            support_multi_env=True,
+            monitor_wrapper=False,
+            sde_support=False,
+            supported_action_spaces=(spaces.Discrete,),
+        )
+        self.ent_coef = ent_coef
+        self.target_entropy = target_entropy
+        self.actor_loss = actor_loss
+        self.target_update_interval = target_update_interval
+        self.log_ent_coef: th.Tensor | None = None
+        self.ent_coef_optimizer: th.optim.Optimizer | None = None
+        self._last_hidden: np.ndarray | None = None
+        if _init_setup_model:
+            self._setup_model()
+
+    # ------------------------------------------------------------------ setup
+    def _setup_model(self) -> None:
+        self._setup_lr_schedule()
+        self.set_random_seed(self.seed)
+        self.policy = self.policy_class(self.observation_space, self.action_space, self.lr_schedule, **self.policy_kwargs)
+        self.policy = self.policy.to(self.device)
+        if self.replay_buffer is None:
+            self.replay_buffer = MultiAgentReplayBuffer(
+                self.buffer_size, self.observation_space, self.action_space, device=self.device, n_envs=self.n_envs,
+                hidden_size=self.policy.hidden_size, **self.replay_buffer_kwargs,
+            )
+        self._convert_train_freq()
+        self._create_aliases()
+        if self.target_entropy == "auto":
+            self.target_entropy = float(0.3 * np.log(self.action_space.n))
+        else:
+            self.target_entropy = float(self.target_entropy)
+        if isinstance(self.ent_coef, str):
+            if not self.ent_coef.startswith("auto"):
+                raise ValueError(f"ent_coef must be a float, 'auto' or 'auto_<init>', got {self.ent_coef!r}")
+            init_value = float(self.ent_coef.split("_")[1]) if "_" in self.ent_coef else 1.0
+            if init_value <= 0.0:
+                raise ValueError("the initial value of ent_coef must be greater than 0")
+            self.log_ent_coef = th.log(th.ones(1, device=self.device) * init_value).requires_grad_(True)
+            self.ent_coef_optimizer = th.optim.Adam([self.log_ent_coef], lr=self.lr_schedule(1))
+        else:
+            self.ent_coef_tensor = th.tensor(float(self.ent_coef), device=self.device)
+
+    def _create_aliases(self) -> None:
+        self.actor = self.policy.actor
+        self.critic = self.policy.critic
+        self.critic_target = self.policy.critic_target
+
+    # ------------------------------------------------------------------ rollouts with memory
+    def _sample_action(self, learning_starts: int, action_noise: Any = None, n_envs: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        hidden = self._memory()
+        if self.num_timesteps < learning_starts:
+            actions = np.random.randint(0, self.action_space.n, size=n_envs)
+            self._next_hidden = hidden
+        else:
+            actions, next_hidden = self.policy.predict(self._last_obs, hidden, deterministic=False)
+            self._next_hidden = next_hidden if next_hidden is not None else hidden
+        return actions, actions
+
+    def _memory(self) -> np.ndarray:
+        if self._last_hidden is None or self._last_hidden.shape != (self.n_envs, self.policy.hidden_size):
+            self._last_hidden = np.zeros((self.n_envs, self.policy.hidden_size), dtype=np.float32)
+        return self._last_hidden
+
+    def _store_transition(self, replay_buffer: ReplayBuffer, buffer_action: np.ndarray, new_obs: Any, reward: np.ndarray,
+                          dones: np.ndarray, infos: list[dict[str, Any]]) -> None:
+        next_obs = {key: value.copy() for key, value in new_obs.items()}
+        for row in np.flatnonzero(dones):
+            terminal = infos[row].get("terminal_observation")
+            if terminal is not None:
+                for key in next_obs:
+                    next_obs[key][row] = terminal[key]
+        replay_buffer.add(self._last_obs, next_obs, buffer_action, reward, dones, infos, hidden=self._memory())  # type: ignore
+        self._last_hidden = np.where(dones[:, None], 0.0, self._next_hidden).astype(np.float32)
+        self._last_obs = new_obs
+        self._last_original_obs = new_obs
+
+    # ------------------------------------------------------------------ training
+    def _alpha(self) -> th.Tensor:
+        if self.log_ent_coef is not None:
+            return self.log_ent_coef.detach().exp()
+        return self.ent_coef_tensor
+
+    def train(self, gradient_steps: int, batch_size: int = 256) -> None:
+        self.policy.set_training_mode(True)
+        optimizers = [self.actor.optimizer, self.critic.optimizer]
+        if self.ent_coef_optimizer is not None:
+            optimizers.append(self.ent_coef_optimizer)
+        self._update_learning_rate(optimizers)
+        logs: dict[str, list[float]] = {"actor_loss": [], "critic_loss": [], "ent_coef": [], "entropy": []}
+        for _ in range(gradient_steps):
+            self._gradient_step(self.replay_buffer.sample(batch_size), logs)  # type: ignore[union-attr]
+            self._n_updates += 1
+            if self._n_updates % self.target_update_interval == 0:
+                polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        for key, values in logs.items():
+            self.logger.record(f"train/{key}", float(np.mean(values)))
+
+    def _gradient_step(self, data: Any, logs: dict[str, list[float]]) -> None:
+        obs, next_obs, weights = data.observations, data.next_observations, data.weights
+        hidden = data.hidden if self.policy.hidden_size else None
+        logits, next_hidden = self.actor(obs, hidden)
+        log_probs = F.log_softmax(logits, dim=-1)
+        alpha = self._alpha()
+        if self.ent_coef_optimizer is not None and self.log_ent_coef is not None:
+            entropy_gap = (losses.entropy(log_probs.detach()) - self.target_entropy).mean()
+            ent_coef_loss = self.log_ent_coef * entropy_gap
+            self.ent_coef_optimizer.zero_grad()
+            ent_coef_loss.backward()
+            self.ent_coef_optimizer.step()
+        with th.no_grad():
+            next_logits, _ = self.actor(next_obs, next_hidden.detach() if next_hidden is not None else None)
+            next_log_probs = F.log_softmax(next_logits, dim=-1)
+            # neighbours' next actions drawn from the current policy (rows of one step are all in the batch)
+            next_actions = th.distributions.Categorical(logits=next_logits).sample()
+            next_q = self.critic_target(next_obs, neighbor_action_onehot(next_actions, next_obs)).min(dim=0).values
+            next_value = losses.soft_state_value(next_q, next_log_probs.exp(), next_log_probs, alpha)
+            target = losses.td_target(data.rewards, data.dones, self.gamma, next_value)
+        neighbor_actions = neighbor_action_onehot(data.actions, obs)
+        q_values = self.critic(obs, neighbor_actions)
+        q_taken = q_values.gather(-1, data.actions.view(1, -1, 1).expand(q_values.shape[0], -1, 1)).squeeze(-1)
+        critic_loss = losses.critic_loss(q_taken, target, weights)
+        self.critic.optimizer.zero_grad()
+        critic_loss.backward()
+        self.critic.optimizer.step()
+        q_pi = q_values.detach().min(dim=0).values
+        if self.actor_loss == "expected":
+            actor_loss = losses.expected_actor_loss(q_pi, log_probs, alpha, weights)
+        else:
+            sampled = th.distributions.Categorical(logits=logits.detach()).sample()
+            actor_loss = losses.counterfactual_actor_loss(q_pi, log_probs, sampled, alpha, weights)
+        self.actor.optimizer.zero_grad()
+        actor_loss.backward()
+        self.actor.optimizer.step()
+        logs["actor_loss"].append(actor_loss.item())
+        logs["critic_loss"].append(critic_loss.item())
+        logs["ent_coef"].append(float(alpha.item()))
+        logs["entropy"].append(losses.entropy(log_probs.detach()).mean().item())
+
+    # ------------------------------------------------------------------ SB3 plumbing
+    def predict(  # type: ignore[override]
+        self,
+        observation: dict[str, np.ndarray],
+        state: np.ndarray | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        return self.policy.predict(observation, state, episode_start, deterministic)
+
+    def learn(self: SelfSACHA, total_timesteps: int, callback: MaybeCallback = None, log_interval: int = 4,
+              tb_log_name: str = "SACHA", reset_num_timesteps: bool = True, progress_bar: bool = False) -> SelfSACHA:
+        return super().learn(total_timesteps=total_timesteps, callback=callback, log_interval=log_interval,
+                             tb_log_name=tb_log_name, reset_num_timesteps=reset_num_timesteps, progress_bar=progress_bar)
+
+    def set_env(self, env: GymEnv | str, force_reset: bool = True) -> None:
+        super().set_env(as_agent_vec_env(env), force_reset)
+        self._last_hidden = None
+
+    def load_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase, truncate_last_traj: bool = True) -> None:
+        buffer = load_from_pkl(path, self.verbose)
+        if not isinstance(buffer, MultiAgentReplayBuffer):
+            raise TypeError(f"expected a MultiAgentReplayBuffer in {path}, got {type(buffer).__name__}")
+        buffer.device = self.device
+        self.replay_buffer = buffer  # type: ignore[assignment]
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "actor", "critic", "critic_target", "_last_hidden", "_next_hidden"]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        state_dicts = ["policy", "actor.optimizer", "critic.optimizer"]
+        if self.ent_coef_optimizer is not None:
+            return [*state_dicts, "ent_coef_optimizer"], ["log_ent_coef"]
+        return state_dicts, ["ent_coef_tensor"]
+
+
+__all__ = ["SACHA"]

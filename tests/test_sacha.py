@@ -1,0 +1,234 @@
+"""SACHA inside SB3: construction, learning smoke tests, save/load, determinism, locality and equivariance."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3.common.callbacks import BaseCallback
+
+from sb3_sacha import SACHA, AgentVecEnv
+from sb3_sacha.common.buffers import MultiAgentObservation, MultiAgentReplayBuffer
+from sb3_sacha.envs import make_pomapf
+from sb3_sacha.sacha.policies import PRESETS, neighbor_action_onehot, to_observation
+
+SMALL = {"features_dim": 32, "channels": 8, "num_heads": 2}
+POLICIES = ["AttnPolicy", "AttnCommPolicy"]
+
+
+def small_venv(instances: int = 2, agents: int = 3, seed: int = 0) -> AgentVecEnv:
+    venv = AgentVecEnv([lambda: make_pomapf("POMAPF-v0", num_agents=agents, map_size=6, density=0.1, max_episode_steps=16)
+                        for _ in range(instances)])
+    venv.seed(seed)
+    return venv
+
+
+def small_model(policy: str = "AttnPolicy", seed: int = 0, **kwargs) -> SACHA:
+    kwargs.setdefault("policy_kwargs", {"features_extractor_kwargs": SMALL})
+    return SACHA(policy, small_venv(seed=seed), learning_starts=30, batch_size=24, buffer_size=3000, seed=seed, **kwargs)
+
+
+@pytest.mark.parametrize("policy", POLICIES)
+@pytest.mark.parametrize("actor_loss", ["expected", "counterfactual"])
+def test_learn_runs_and_updates(policy: str, actor_loss: str) -> None:
+    model = small_model(policy, actor_loss=actor_loss).learn(120)
+    assert model.num_timesteps >= 120 and model._n_updates > 0
+    assert model.replay_buffer.pos > 0
+
+
+def test_env_as_registered_id_and_as_single_env() -> None:
+    model = SACHA("AttnPolicy", "POMAPF-v0", learning_starts=10, batch_size=8,
+                  policy_kwargs={"features_extractor_kwargs": SMALL}, buffer_size=500)
+    assert isinstance(model.get_env(), AgentVecEnv) and model.n_envs == 4  # the id's default: 4 agents
+    model.learn(40)
+    env = make_pomapf("POMAPF-v0", num_agents=2, map_size=5)
+    model = SACHA("AttnPolicy", env, learning_starts=10, batch_size=8, policy_kwargs={"features_extractor_kwargs": SMALL})
+    assert model.n_envs == 2
+
+
+def test_bad_arguments_raise() -> None:
+    with pytest.raises(ValueError, match="actor_loss"):
+        small_model(actor_loss="reinforce")
+    with pytest.raises(ValueError, match="preset"):
+        small_model(policy_kwargs={"preset": "huge"})
+    with pytest.raises(ValueError, match="ent_coef"):
+        small_model(ent_coef="learned")
+
+
+def test_paper_preset_has_the_authors_widths() -> None:
+    model = SACHA("AttnPolicy", small_venv(), policy_kwargs={"preset": "paper"}, buffer_size=1000)
+    encoder = model.policy.actor.extractor.encoder
+    assert encoder.cnn[0].out_channels == PRESETS["paper"]["channels"] == 128
+    assert sum(1 for m in encoder.cnn if m.__class__.__name__ == "ResidualBlock") == 3
+    assert model.policy.hidden_size == 256
+
+
+def test_same_seed_gives_the_same_weights() -> None:
+    weights = []
+    for _ in range(2):
+        model = small_model(seed=3).learn(90)
+        weights.append(th.cat([p.detach().flatten() for p in model.policy.parameters()]))
+    th.testing.assert_close(weights[0], weights[1])
+    other = small_model(seed=4).learn(90)
+    assert not th.allclose(weights[0], th.cat([p.detach().flatten() for p in other.policy.parameters()]))
+
+
+@pytest.mark.parametrize("policy", POLICIES)
+def test_save_load_gives_identical_actions_and_training_continues(policy: str, tmp_path) -> None:
+    model = small_model(policy, ent_coef="auto_0.1").learn(90)
+    obs = model.get_env().reset()
+    state = np.random.default_rng(0).normal(size=(model.n_envs, model.policy.hidden_size)).astype(np.float32)
+    actions, next_state = model.predict(obs, state, deterministic=True)
+    model.save(tmp_path / "model.zip")
+    loaded = SACHA.load(tmp_path / "model.zip", env=small_venv())
+    again, again_state = loaded.predict(obs, state, deterministic=True)
+    np.testing.assert_array_equal(actions, again)
+    np.testing.assert_allclose(next_state, again_state, rtol=1e-6)
+    assert th.allclose(loaded.log_ent_coef, model.log_ent_coef)
+    assert loaded.policy.communication == (policy == "AttnCommPolicy")
+    loaded.learning_starts = 0
+    loaded.learn(30, reset_num_timesteps=False)
+    assert loaded.num_timesteps > model.num_timesteps
+
+
+def test_replay_buffer_and_policy_round_trips(tmp_path) -> None:
+    model = small_model().learn(60)
+    model.save_replay_buffer(tmp_path / "buffer.pkl")
+    other = small_model()
+    other.load_replay_buffer(tmp_path / "buffer.pkl")
+    assert isinstance(other.replay_buffer, MultiAgentReplayBuffer)
+    assert other.replay_buffer.pos == model.replay_buffer.pos
+    np.testing.assert_array_equal(other.replay_buffer.actions, model.replay_buffer.actions)
+    model.policy.save(tmp_path / "policy.pth")
+    policy = type(model.policy).load(tmp_path / "policy.pth")
+    obs = model.get_env().reset()
+    np.testing.assert_array_equal(policy.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
+
+
+def test_callbacks_and_predict_with_episode_start() -> None:
+    calls = []
+
+    class Counter(BaseCallback):
+        def _on_step(self) -> bool:
+            calls.append(self.num_timesteps)
+            return True
+
+    model = small_model().learn(60, callback=Counter())
+    assert calls and calls[-1] >= 60
+    obs = model.get_env().reset()
+    state = np.ones((model.n_envs, model.policy.hidden_size), dtype=np.float32)
+    starts = np.ones(model.n_envs, dtype=bool)
+    with_reset = model.predict(obs, state, starts, deterministic=True)
+    from_zero = model.predict(obs, None, None, deterministic=True)
+    np.testing.assert_allclose(with_reset[1], from_zero[1])
+
+
+def test_train_and_eval_modes() -> None:
+    model = small_model()
+    model.policy.set_training_mode(True)
+    assert model.policy.actor.training and model.policy.critic.training
+    model.predict(model.get_env().reset())
+    assert not model.policy.actor.training
+
+
+def test_replay_buffer_stores_compactly() -> None:
+    model = small_model()
+    buffer = model.replay_buffer
+    assert buffer.observations.binary.dtype == np.uint8 and buffer.observations.heuristic.dtype == np.float16
+    # one (K=3, 9 x 9) observation: 2 binary channels as bytes, 1 heuristic channel as float16
+    assert buffer.bytes_per_transition < 2 * (3 * 81 * 2 + 3 * 81 * 2 + 64) + 2 * 32 + 64
+
+
+# ---------------------------------------------------------------------------- network properties
+def batch_from_env(seed: int = 0) -> tuple[SACHA, MultiAgentObservation]:
+    model = small_model(seed=seed)
+    obs = model.get_env().reset()
+    for _ in range(3):
+        obs, *_ = model.get_env().step(np.random.default_rng(seed).integers(0, 5, model.n_envs))
+    return model, to_observation(obs, model.device)
+
+
+def critic_q(model: SACHA, obs: MultiAgentObservation, actions: th.Tensor) -> th.Tensor:
+    with th.no_grad():
+        return model.critic(obs, neighbor_action_onehot(actions, obs))
+
+
+def test_critic_sees_only_the_subgroup() -> None:
+    model, obs = batch_from_env()
+    actions = th.randint(0, 5, (obs.fov.shape[0],))
+    base = critic_q(model, obs, actions)
+    for row in range(obs.fov.shape[0]):
+        outside = [r for r in range(obs.fov.shape[0]) if r not in obs.neighbor_rows[row].tolist()]
+        if not outside:
+            continue
+        changed_actions = actions.clone()
+        changed_actions[outside] = (changed_actions[outside] + 1) % 5
+        fov = obs.fov.clone()
+        fov[outside] = th.rand_like(fov[outside])
+        q = critic_q(model, obs._replace(fov=fov), changed_actions)
+        th.testing.assert_close(q[:, row], base[:, row])
+        member = obs.neighbor_rows[row, 1]
+        if member >= 0:  # a neighbour's action does change Q_i
+            changed = actions.clone()
+            changed[member] = (changed[member] + 1) % 5
+            assert not th.allclose(critic_q(model, obs, changed)[:, row], base[:, row])
+
+
+@pytest.mark.parametrize("policy", POLICIES)
+def test_padding_slots_do_not_change_outputs(policy: str) -> None:
+    model = small_model(policy)
+    _, obs = batch_from_env()
+    obs = obs._replace(fov=obs.fov.clone())
+    empty = obs.slot_mask < 0.5
+    with th.no_grad():
+        logits, _ = model.actor(obs, None)
+        noisy = obs.fov.clone()
+        noisy[empty] = th.rand_like(noisy[empty])
+        logits2, _ = model.actor(obs._replace(fov=noisy), None)
+    assert empty.any()
+    th.testing.assert_close(logits, logits2)
+    actions = th.randint(0, 5, (obs.fov.shape[0],))
+    th.testing.assert_close(critic_q(model, obs, actions), critic_q(model, obs._replace(fov=noisy), actions))
+
+
+@pytest.mark.parametrize("policy", POLICIES)
+def test_permuting_agents_permutes_outputs(policy: str) -> None:
+    model = small_model(policy)
+    _, obs = batch_from_env()
+    n = obs.fov.shape[0]
+    perm = th.randperm(n, generator=th.Generator().manual_seed(0))
+    inverse = th.argsort(perm)
+    remapped = th.where(obs.neighbor_rows >= 0, inverse[obs.neighbor_rows.clamp(min=0)], obs.neighbor_rows)
+    permuted = MultiAgentObservation(obs.fov[perm], obs.slot_mask[perm], remapped[perm], obs.group[perm], obs.position[perm])
+    hidden = th.randn(n, model.policy.hidden_size)
+    with th.no_grad():
+        logits, memory = model.actor(obs, hidden)
+        logits_p, memory_p = model.actor(permuted, hidden[perm])
+    th.testing.assert_close(logits_p, logits[perm], rtol=1e-5, atol=1e-5)
+    th.testing.assert_close(memory_p, memory[perm], rtol=1e-5, atol=1e-5)
+    actions = th.randint(0, 5, (n,))
+    th.testing.assert_close(critic_q(model, permuted, actions[perm]), critic_q(model, obs, actions)[:, perm], rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("policy", POLICIES)
+def test_gradients_reach_every_trainable_parameter(policy: str) -> None:
+    model = small_model(policy)
+    model.learn(60)
+    data = model.replay_buffer.sample(24)
+    for net in (model.actor, model.critic):
+        net.optimizer.zero_grad()
+    logs = {"actor_loss": [], "critic_loss": [], "ent_coef": [], "entropy": []}
+    # capture the gradients of one update by hooking the optimizers' step
+    grads: dict[str, th.Tensor] = {}
+    for name, net in (("actor", model.actor), ("critic", model.critic)):
+        original = net.optimizer.step
+
+        def step(closure=None, _net=net, _name=name, _original=original):
+            for pname, param in _net.named_parameters():
+                grads[f"{_name}.{pname}"] = None if param.grad is None else param.grad.clone()
+            return _original(closure)
+
+        net.optimizer.step = step
+    model._gradient_step(data, logs)
+    missing = [name for name, grad in grads.items() if grad is None or not grad.abs().sum() > 0]
+    assert not missing, missing
