@@ -3,7 +3,8 @@
     python benchmarks/learning.py --task single   # 1 agent on empty 8x8 maps
     python benchmarks/learning.py --task reference --policy AttnPolicy --steps 300000   # issue #3's reference task
 
-Prints the success rate on unseen instances of the same kind at every evaluation point (a learning curve).
+Prints the success rate (and average step per agent) of the deterministic and of the stochastic policy on 100
+unseen instances of the same kind at every evaluation point: the learning curves of docs/benchmarks.md.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import time
 
 import numpy as np
 import torch as th
+from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_sacha import SACHA, AgentVecEnv
 from sb3_sacha.envs import make_pomapf
@@ -31,21 +33,40 @@ def make_venv(task: str, instances: int, seed: int) -> AgentVecEnv:
     return venv
 
 
-def evaluate(model: SACHA, task: str, episodes: int = 100, seed: int = 10_000) -> dict[str, float]:
-    """Success rate and average step per agent of the deterministic policy on ``episodes`` unseen instances."""
+def evaluate(model: SACHA, task: str, episodes: int = 100, seed: int = 10_000, deterministic: bool = True) -> dict[str, float]:
+    """Success rate and average step per agent on ``episodes`` unseen instances (one record per instance)."""
     venv = make_venv(task, 20, seed)
     obs = venv.reset()
     state, starts = None, np.ones(venv.num_envs, dtype=bool)
     results: list[dict] = []
     while len(results) < episodes:
-        actions, state = model.predict(obs, state, starts, deterministic=True)
+        actions, state = model.predict(obs, state, starts, deterministic=deterministic)
         obs, _, dones, infos = venv.step(actions)
         starts = dones
         for row in np.flatnonzero(dones):
-            if row == venv.env_row_starts[venv.agent_instance[row]]:  # one record per instance
+            if row == venv.env_row_starts[venv.agent_instance[row]]:
                 results.append(infos[row]["episode_metrics"])
     results = results[:episodes]
-    return {"success": float(np.mean([r["success"] for r in results])), "avg_step": float(np.mean([r["avg_step"] for r in results]))}
+    return {"success": float(np.mean([r["success"] for r in results])),
+            "avg_step": float(np.mean([r["avg_step"] for r in results]))}
+
+
+class EvalCallback(BaseCallback):
+    """Print deterministic and stochastic success on unseen instances every ``every`` agent-steps."""
+
+    def __init__(self, task: str, every: int) -> None:
+        super().__init__()
+        self.task, self.every, self.next_eval, self.start = task, every, every, time.perf_counter()
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self.next_eval:
+            self.next_eval += self.every
+            greedy, sampled = evaluate(self.model, self.task), evaluate(self.model, self.task, deterministic=False)
+            print(f"{self.num_timesteps:>8d} agent-steps  {time.perf_counter() - self.start:7.0f} s  "
+                  f"deterministic {greedy['success']:.2f} ({greedy['avg_step']:.1f})  "
+                  f"stochastic {sampled['success']:.2f} ({sampled['avg_step']:.1f})  "
+                  f"updates {self.model._n_updates}  alpha {self.model._alpha().item():.4f}", flush=True)
+        return True
 
 
 def main() -> None:
@@ -61,16 +82,8 @@ def main() -> None:
     args = parser.parse_args()
     th.set_num_threads(2)
     model = SACHA(args.policy, make_venv(args.task, args.instances, args.seed), seed=args.seed, **json.loads(args.kwargs))
-    start, done = time.perf_counter(), 0
     print(f"task={args.task} policy={args.policy} kwargs={args.kwargs}", flush=True)
-    while done < args.steps:
-        chunk = min(args.eval_every, args.steps - done)
-        model.learn(chunk, reset_num_timesteps=False)
-        done += chunk
-        metrics = evaluate(model, args.task)
-        elapsed = time.perf_counter() - start
-        print(f"{done:>8d} agent-steps  {elapsed:7.0f} s  success {metrics['success']:.2f}  avg_step {metrics['avg_step']:.1f}"
-              f"  updates {model._n_updates}", flush=True)
+    model.learn(args.steps, callback=EvalCallback(args.task, args.eval_every))
     if args.save:
         model.save(args.save)
 

@@ -207,7 +207,8 @@ def test_permuting_agents_permutes_outputs(policy: str) -> None:
     th.testing.assert_close(logits_p, logits[perm], rtol=1e-5, atol=1e-5)
     th.testing.assert_close(memory_p, memory[perm], rtol=1e-5, atol=1e-5)
     actions = th.randint(0, 5, (n,))
-    th.testing.assert_close(critic_q(model, permuted, actions[perm]), critic_q(model, obs, actions)[:, perm], rtol=1e-5, atol=1e-5)
+    expected = critic_q(model, obs, actions)[:, perm]
+    th.testing.assert_close(critic_q(model, permuted, actions[perm]), expected, rtol=1e-5, atol=1e-5)
 
 
 @pytest.mark.parametrize("policy", POLICIES)
@@ -232,3 +233,19 @@ def test_gradients_reach_every_trainable_parameter(policy: str) -> None:
     model._gradient_step(data, logs)
     missing = [name for name, grad in grads.items() if grad is None or not grad.abs().sum() > 0]
     assert not missing, missing
+
+
+def test_critic_can_share_the_actors_encoder_detached() -> None:
+    model = small_model(policy_kwargs={"features_extractor_kwargs": SMALL, "share_features_extractor": True})
+    critic_names = [name for name, _ in model.critic.named_parameters()]
+    assert critic_names and not any(name.startswith("encoder") for name in critic_names)
+    before = [p.detach().clone() for p in model.actor.extractor.encoder.parameters()]
+    model.learning_starts = 0
+    model.learn(60)
+    data = model.replay_buffer.sample(24)
+    model.actor.optimizer.zero_grad()
+    obs = data.observations
+    q = model.critic(obs, neighbor_action_onehot(data.actions, obs))
+    q.sum().backward()  # the critic's loss does not reach the shared encoder
+    assert all(p.grad is None or not p.grad.abs().sum() > 0 for p in model.actor.extractor.encoder.parameters())
+    assert any(not th.equal(a, b.detach()) for a, b in zip(before, model.actor.extractor.encoder.parameters()))

@@ -129,9 +129,11 @@ class AgentCentredCritic(nn.Module):
     """
 
     def __init__(self, fov_size: int, features_dim: int = 128, channels: int = 32, residual_blocks: int = 0,
-                 num_heads: int = 2, n_critics: int = 2) -> None:
+                 num_heads: int = 2, n_critics: int = 2, shared_encoder: SlotEncoder | None = None) -> None:
         super().__init__()
-        self.encoder = SlotEncoder(fov_size, channels, residual_blocks, features_dim)
+        # a shared encoder (the actor's) is used detached and kept out of this module's parameters
+        self._shared_encoder = (shared_encoder,) if shared_encoder is not None else None
+        self.encoder = SlotEncoder(fov_size, channels, residual_blocks, features_dim) if shared_encoder is None else None
         self.n_critics = n_critics
         self.action_tokens = nn.ModuleList(nn.Linear(features_dim + N_ACTIONS, features_dim) for _ in range(n_critics))
         self.attentions = nn.ModuleList(SlotAttention(features_dim, num_heads) for _ in range(n_critics))
@@ -139,7 +141,12 @@ class AgentCentredCritic(nn.Module):
 
     def forward(self, obs: MultiAgentObservation, neighbor_actions: th.Tensor) -> th.Tensor:
         """neighbor_actions (B, K, 5) one-hot (zero for slot 0 and empty slots) -> (n_critics, B, 5)."""
-        tokens = th.cat([self.encoder(obs.fov), neighbor_actions], dim=-1)
+        if self._shared_encoder is not None:
+            with th.no_grad():
+                encoded = self._shared_encoder[0](obs.fov)
+        else:
+            encoded = self.encoder(obs.fov)
+        tokens = th.cat([encoded, neighbor_actions], dim=-1)
         return th.stack([
             decoder(attention(th.relu(embed(tokens)), obs.slot_mask))
             for embed, attention, decoder in zip(self.action_tokens, self.attentions, self.decoders)
@@ -174,6 +181,7 @@ class SACHAPolicy(BasePolicy):
         communication: bool = False,
         gcn_layers: int = 2,
         gcn_activation: type[nn.Module] = nn.Sigmoid,
+        share_features_extractor: bool = False,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
         normalize_images: bool = False,
@@ -195,6 +203,7 @@ class SACHAPolicy(BasePolicy):
         self.communication = communication
         self.gcn_layers = gcn_layers
         self.gcn_activation = gcn_activation
+        self.share_features_extractor = share_features_extractor
         self._build(lr_schedule)
 
     def _build(self, lr_schedule: Schedule) -> None:
@@ -204,8 +213,9 @@ class SACHAPolicy(BasePolicy):
                          for key in ("features_dim", "channels", "residual_blocks", "num_heads")
                          if key in self.features_extractor_kwargs}
         side = self.observation_space["fov"].shape[-1]
-        self.critic = AgentCentredCritic(side, n_critics=self.n_critics, **critic_kwargs)
-        self.critic_target = AgentCentredCritic(side, n_critics=self.n_critics, **critic_kwargs)
+        shared = self.actor.extractor.encoder if self.share_features_extractor else None
+        self.critic = AgentCentredCritic(side, n_critics=self.n_critics, shared_encoder=shared, **critic_kwargs)
+        self.critic_target = AgentCentredCritic(side, n_critics=self.n_critics, shared_encoder=shared, **critic_kwargs)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.train(False)
         self.actor.optimizer = self.optimizer_class(self.actor.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
@@ -226,6 +236,7 @@ class SACHAPolicy(BasePolicy):
             communication=self.communication,
             gcn_layers=self.gcn_layers,
             gcn_activation=self.gcn_activation,
+            share_features_extractor=self.share_features_extractor,
             optimizer_class=self.optimizer_class,
             optimizer_kwargs=self.optimizer_kwargs,
         )

@@ -14,7 +14,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.save_util import load_from_pkl
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.common.utils import polyak_update
+from stable_baselines3.common.utils import ConstantSchedule, LinearSchedule, polyak_update
 from torch.nn import functional as F
 
 from sb3_sacha.common.buffers import MultiAgentReplayBuffer
@@ -22,10 +22,28 @@ from sb3_sacha.envs.pomapf import POMAPFEnv
 from sb3_sacha.envs.registration import make_pomapf
 from sb3_sacha.envs.vec_env import AgentVecEnv
 from sb3_sacha.sacha import losses
-from sb3_sacha.sacha.policies import AttnCommPolicy, AttnPolicy, SACHAPolicy, neighbor_action_onehot, to_observation
+from sb3_sacha.sacha.policies import AttnCommPolicy, AttnPolicy, SACHAPolicy, neighbor_action_onehot
 
 SelfSACHA = TypeVar("SelfSACHA", bound="SACHA")
 ACTOR_LOSSES = ("expected", "counterfactual")
+#: default learning rate: linear from 3e-4 to 3e-5 over learn() (damps the late oscillation of the policy)
+DEFAULT_LEARNING_RATE = LinearSchedule(3e-4, 3e-5, 1.0)
+#: "auto" target entropy: from START to END fractions of the uniform policy's entropy ln(5), linearly over learn()
+AUTO_ENTROPY_START, AUTO_ENTROPY_END = 0.3, 0.03
+
+
+def make_target_entropy_schedule(value: str | float | Schedule, n_actions: int) -> Schedule:
+    """Target entropy as a function of SB3's progress_remaining (1 -> 0): a float, a callable, or "auto"."""
+    if callable(value):
+        return value
+    if value == "auto":
+        high, low = AUTO_ENTROPY_START * np.log(n_actions), AUTO_ENTROPY_END * np.log(n_actions)
+        return LinearSchedule(high, low, 1.0)
+    try:
+        constant = float(value)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"target_entropy must be 'auto', a float or a schedule, got {value!r}") from error
+    return ConstantSchedule(constant)
 
 
 def as_agent_vec_env(env: GymEnv | str | None) -> Any:
@@ -49,7 +67,8 @@ class SACHA(OffPolicyAlgorithm):
     :param policy: ``"AttnPolicy"`` (SACHA), ``"AttnCommPolicy"`` (SACHA(C)) or a :class:`SACHAPolicy` subclass.
     :param env: an AgentVecEnv, a POMAPFEnv, or a registered id such as ``"POMAPF-v0"``.
     :param ent_coef: entropy temperature alpha: a float, or ``"auto"`` / ``"auto_<init>"`` to learn it.
-    :param target_entropy: entropy the learned temperature aims at; ``"auto"`` = 0.3 * ln(5) (docs/algorithm.md).
+    :param target_entropy: entropy the learned temperature aims at: a float, a schedule of SB3's progress_remaining,
+        or ``"auto"``: linear from 0.3 ln(5) to 0.03 ln(5) over ``learn()`` (docs/algorithm.md).
     :param actor_loss: ``"expected"`` (exact discrete expectation) or ``"counterfactual"`` (Eq. 5 with Eq. 6).
     :param target_update_interval: gradient steps between Polyak updates of the target critic.
     Other parameters as in SB3's SAC; ``buffer_size``, ``learning_starts`` and ``batch_size`` count agent rows.
@@ -62,7 +81,7 @@ class SACHA(OffPolicyAlgorithm):
         self,
         policy: str | type[SACHAPolicy],
         env: GymEnv | str | None,
-        learning_rate: float | Schedule = 3e-4,
+        learning_rate: float | Schedule = DEFAULT_LEARNING_RATE,
         buffer_size: int = 1_000_000,
         learning_starts: int = 2_000,
         batch_size: int = 256,
@@ -132,10 +151,7 @@ class SACHA(OffPolicyAlgorithm):
             )
         self._convert_train_freq()
         self._create_aliases()
-        if self.target_entropy == "auto":
-            self.target_entropy = float(0.3 * np.log(self.action_space.n))
-        else:
-            self.target_entropy = float(self.target_entropy)
+        self.target_entropy_schedule = make_target_entropy_schedule(self.target_entropy, int(self.action_space.n))
         if isinstance(self.ent_coef, str):
             if not self.ent_coef.startswith("auto"):
                 raise ValueError(f"ent_coef must be a float, 'auto' or 'auto_<init>', got {self.ent_coef!r}")
@@ -202,6 +218,7 @@ class SACHA(OffPolicyAlgorithm):
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         for key, values in logs.items():
             self.logger.record(f"train/{key}", float(np.mean(values)))
+        self.logger.record("train/target_entropy", self.target_entropy_schedule(self._current_progress_remaining))
 
     def _gradient_step(self, data: Any, logs: dict[str, list[float]]) -> None:
         obs, next_obs, weights = data.observations, data.next_observations, data.weights
@@ -210,7 +227,8 @@ class SACHA(OffPolicyAlgorithm):
         log_probs = F.log_softmax(logits, dim=-1)
         alpha = self._alpha()
         if self.ent_coef_optimizer is not None and self.log_ent_coef is not None:
-            entropy_gap = (losses.entropy(log_probs.detach()) - self.target_entropy).mean()
+            target_entropy = self.target_entropy_schedule(self._current_progress_remaining)
+            entropy_gap = (losses.entropy(log_probs.detach()) - target_entropy).mean()
             ent_coef_loss = self.log_ent_coef * entropy_gap
             self.ent_coef_optimizer.zero_grad()
             ent_coef_loss.backward()
@@ -271,7 +289,8 @@ class SACHA(OffPolicyAlgorithm):
         self.replay_buffer = buffer  # type: ignore[assignment]
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "actor", "critic", "critic_target", "_last_hidden", "_next_hidden"]
+        return [*super()._excluded_save_params(), "actor", "critic", "critic_target", "_last_hidden", "_next_hidden",
+                "target_entropy_schedule"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts = ["policy", "actor.optimizer", "critic.optimizer"]

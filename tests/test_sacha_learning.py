@@ -1,0 +1,30 @@
+"""The small learning task: one agent on empty 8 x 8 maps must be solved by the deterministic policy."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sb3_sacha import SACHA, AgentVecEnv
+from sb3_sacha.envs import make_pomapf
+
+
+def single_agent_venv(seed: int) -> AgentVecEnv:
+    venv = AgentVecEnv([lambda: make_pomapf("POMAPF-v0", num_agents=1, map_size=8, density=0.0, max_episode_steps=32)
+                        for _ in range(8)])
+    venv.seed(seed)
+    return venv
+
+
+@pytest.mark.slow
+def test_one_agent_on_empty_maps_is_solved_with_library_defaults() -> None:
+    model = SACHA("AttnPolicy", single_agent_venv(0), seed=0).learn(6_000)
+    venv = single_agent_venv(1234)  # unseen instances
+    obs, state = venv.reset(), None
+    starts = np.ones(venv.num_envs, dtype=bool)
+    successes: list[bool] = []
+    while len(successes) < 40:
+        actions, state = model.predict(obs, state, starts, deterministic=True)
+        obs, _, starts, infos = venv.step(actions)
+        successes += [info["episode_metrics"]["success"] for info in infos if "episode_metrics" in info]
+    assert np.mean(successes) >= 0.95
