@@ -43,9 +43,9 @@ def timed(owner: Any, name: str, totals: dict[str, float]) -> None:
     setattr(owner, name, wrapper)
 
 
-def learn_speed(policy: str, steps: int) -> None:
+def learn_speed(policy: str, steps: int, share: bool = False) -> None:
     venv = reference_venv()
-    model = SACHA(policy, venv, seed=0)
+    model = SACHA(policy, venv, seed=0, policy_kwargs={"share_features_extractor": share})
     totals: dict[str, float] = defaultdict(float)
     timed(venv, "step_wait", totals)
     timed(model.replay_buffer, "add", totals)
@@ -92,10 +92,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=20_000)
     parser.add_argument("--policy", default="AttnPolicy")
+    parser.add_argument("--share", action="store_true", help="critic shares the actor's encoder (detached)")
     args = parser.parse_args()
     th.set_num_threads(2)
     np.random.seed(0)
-    learn_speed(args.policy, args.steps)
+    learn_speed(args.policy, args.steps, args.share)
     preset_costs()
     buffer = MultiAgentReplayBuffer(1_000_000, reference_venv().observation_space, reference_venv().action_space,
                                     n_envs=64, hidden_size=128)

@@ -249,3 +249,13 @@ def test_critic_can_share_the_actors_encoder_detached() -> None:
     q.sum().backward()  # the critic's loss does not reach the shared encoder
     assert all(p.grad is None or not p.grad.abs().sum() > 0 for p in model.actor.extractor.encoder.parameters())
     assert any(not th.equal(a, b.detach()) for a, b in zip(before, model.actor.extractor.encoder.parameters()))
+
+
+def test_tensorboard_progress_bar_and_set_env(tmp_path) -> None:
+    model = small_model(tensorboard_log=str(tmp_path))
+    model.learn(60, progress_bar=True, tb_log_name="run")
+    assert any(path.name.startswith("events.out.tfevents") for path in tmp_path.rglob("*"))
+    model.set_env(small_venv(seed=5))
+    model.learn(30, reset_num_timesteps=False)
+    with pytest.raises(AssertionError, match="number of environments"):  # SB3's own check
+        model.set_env(small_venv(instances=3))  # a different number of rows does not fit the buffer
