@@ -16,9 +16,11 @@ import time
 import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.utils import LinearSchedule
 
 from sb3_sacha import SACHA, AgentVecEnv
 from sb3_sacha.envs import make_pomapf
+from sb3_sacha.sacha.sacha import AUTO_ENTROPY_START
 
 TASKS = {
     "single": {"num_agents": 1, "map_size": 8, "density": 0.0, "max_episode_steps": 32},
@@ -79,9 +81,14 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--kwargs", default="{}", help="JSON of extra SACHA keyword arguments")
     parser.add_argument("--save", default=None, help="save the final model to this zip")
+    parser.add_argument("--entropy-end", type=float, default=None,
+                        help="final target entropy as a fraction of ln(5) (default: the library's 'auto' schedule)")
     args = parser.parse_args()
     th.set_num_threads(2)
-    model = SACHA(args.policy, make_venv(args.task, args.instances, args.seed), seed=args.seed, **json.loads(args.kwargs))
+    kwargs = json.loads(args.kwargs)
+    if args.entropy_end is not None:
+        kwargs["target_entropy"] = LinearSchedule(AUTO_ENTROPY_START * np.log(5), args.entropy_end * np.log(5), 1.0)
+    model = SACHA(args.policy, make_venv(args.task, args.instances, args.seed), seed=args.seed, **kwargs)
     print(f"task={args.task} policy={args.policy} kwargs={args.kwargs}", flush=True)
     model.learn(args.steps, callback=EvalCallback(args.task, args.eval_every))
     if args.save:
