@@ -143,7 +143,9 @@ class MultiAgentReplayBuffer(BaseBuffer):
         self.rewards[self.pos] = reward
         self.dones[self.pos] = done
         if self.handle_timeout_termination:
-            self.timeouts[self.pos] = [info.get("TimeLimit.truncated", False) for info in infos]
+            self.timeouts[self.pos] = False
+            for row in np.flatnonzero(done):  # only finished rows can carry the flag
+                self.timeouts[self.pos, row] = infos[row].get("TimeLimit.truncated", False)
         if self.hidden_size and hidden is not None:
             self.hidden[self.pos] = hidden
         self.pos += 1

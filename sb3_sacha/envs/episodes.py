@@ -67,15 +67,14 @@ class BatchedEpisodes:
             self.rules[b] = rule
         self._build_rule_arrays()
         if not (np.array_equal(old_starts, w.row_starts) and np.array_equal(old_counts, w.agent_counts)):
-            new_rows = np.concatenate([np.arange(s, s + c) for s, c in zip(w.row_starts, w.agent_counts)])
-            old_rows = np.concatenate([np.arange(s, s + c) for s, c in zip(old_starts, old_counts)])
+            # rows are laid out instance after instance, so the kept instances' rows keep their order
             keep = np.ones(w.num_instances, dtype=bool)
             keep[np.asarray(indices)] = False
             keep_new = keep[w.agent_instance]
             keep_old = keep[np.repeat(np.arange(len(old_counts)), old_counts)]
             for name, old in saved.items():
                 fresh = np.zeros(w.num_agents, dtype=old.dtype)
-                fresh[new_rows[keep_new]] = old[old_rows[keep_old]]
+                fresh[keep_new] = old[keep_old]
                 setattr(self, name, fresh)
         self._start_episodes(np.asarray(indices))
 
@@ -116,11 +115,7 @@ class BatchedEpisodes:
 
     def rows_of(self, indices: np.ndarray) -> np.ndarray:
         """Row indices of every agent of the given instances."""
-        w = self.world
-        indices = np.asarray(indices, dtype=np.int64)
-        if indices.size == 0:
-            return np.zeros(0, dtype=np.int64)
-        return np.concatenate([np.arange(w.row_starts[b], w.row_starts[b] + w.agent_counts[b]) for b in indices])
+        return np.flatnonzero(np.isin(self.world.agent_instance, np.asarray(indices, dtype=np.int64)))
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Advance every instance; return rewards (n,) float32, terminated (B,), truncated (B,), collided (n,)."""

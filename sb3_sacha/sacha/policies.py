@@ -15,8 +15,7 @@ from torch.nn import functional as F
 
 from sb3_sacha.common.buffers import MultiAgentObservation
 from sb3_sacha.common.layers import GraphConvolution, SlotAttention, SlotEncoder, observation_graph
-
-N_ACTIONS = 5
+from sb3_sacha.envs.config import N_ACTIONS
 
 #: Named size presets: ``"cpu"`` (the default, sized for a 2-core CPU) and ``"paper"`` (the authors' widths).
 PRESETS: dict[str, dict[str, Any]] = {
