@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from typing import Any
 
 import numpy as np
 import torch as th
@@ -19,7 +20,9 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import LinearSchedule
 
 from sb3_sacha import SACHA, AgentVecEnv
+from sb3_sacha.baselines import BASELINES, make_baseline
 from sb3_sacha.envs import make_pomapf
+from sb3_sacha.evaluation.runner import rollout
 from sb3_sacha.sacha.sacha import AUTO_ENTROPY_START
 
 TASKS = {
@@ -38,20 +41,17 @@ def make_venv(task: str, instances: int, seed: int) -> AgentVecEnv:
     return venv
 
 
-def evaluate(model: SACHA, task: str, episodes: int = 100, seed: int = 10_000, deterministic: bool = True) -> dict[str, float]:
-    """Success rate and average step per agent on ``episodes`` unseen instances (one record per instance)."""
-    venv = make_venv(task, 20, seed)
-    obs = venv.reset()
-    state, starts = None, np.ones(venv.num_envs, dtype=bool)
-    results: list[dict] = []
-    while len(results) < episodes:
-        actions, state = model.predict(obs, state, starts, deterministic=deterministic)
-        obs, _, dones, infos = venv.step(actions)
-        starts = dones
-        for row in np.flatnonzero(dones):
-            if row == venv.env_row_starts[venv.agent_instance[row]]:
-                results.append(infos[row]["episode_metrics"])
-    results = results[:episodes]
+def evaluate(policy: Any, task: str, episodes: int = 100, seed: int = 10_000, deterministic: bool = True) -> dict[str, float]:
+    """Success rate and average step per agent over the first episode of each of ``episodes`` unseen instances.
+
+    ``policy`` is a model, or a callable that binds a policy to the evaluation env (e.g. a baseline). Every instance
+    counts once, whatever its length: collecting the first ``episodes`` completions of fewer parallel instances
+    instead would over-count the short (successful) episodes.
+    """
+    venv = make_venv(task, episodes, seed)
+    if not hasattr(policy, "predict"):
+        policy = policy(venv)
+    results = [episode.env_metrics for episode in rollout(venv, policy, deterministic=deterministic)]
     return {"success": float(np.mean([r["success"] for r in results])),
             "avg_step": float(np.mean([r["avg_step"] for r in results]))}
 
@@ -87,9 +87,20 @@ def main() -> None:
     parser.add_argument("--entropy-end", type=float, default=None,
                         help="final target entropy as a fraction of ln(5) (default: the library's 'auto' schedule)")
     parser.add_argument("--env-kwargs", default="{}", help="JSON of extra POMAPF-v0 keyword arguments (e.g. rewards)")
+    parser.add_argument("--load", default=None, help="evaluate this saved model (no training)")
+    parser.add_argument("--baseline", choices=sorted(BASELINES), default=None, help="evaluate this baseline (no training)")
+    parser.add_argument("--episodes", type=int, default=100, help="unseen instances per evaluation")
+    parser.add_argument("--eval-seed", type=int, default=10_000, help="seed of the unseen instances")
     args = parser.parse_args()
     ENV_KWARGS.update(json.loads(args.env_kwargs))
     th.set_num_threads(2)
+    if args.load or args.baseline:
+        subject = SACHA.load(args.load, device="cpu") if args.load else (lambda venv: make_baseline(args.baseline, venv))
+        for deterministic in (True, False) if args.load else (True,):
+            result = evaluate(subject, args.task, args.episodes, args.eval_seed, deterministic)
+            print(f"{args.load or args.baseline}: {'deterministic' if deterministic else 'stochastic'} success "
+                  f"{result['success']:.3f} (avg step {result['avg_step']:.1f}) on {args.episodes} instances", flush=True)
+        return
     kwargs = json.loads(args.kwargs)
     if args.entropy_end is not None:
         kwargs["target_entropy"] = LinearSchedule(AUTO_ENTROPY_START * np.log(5), args.entropy_end * np.log(5), 1.0)

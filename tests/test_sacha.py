@@ -29,7 +29,7 @@ def small_model(policy: str = "AttnPolicy", seed: int = 0, **kwargs) -> SACHA:
 
 
 @pytest.mark.parametrize("policy", POLICIES)
-@pytest.mark.parametrize("actor_loss", ["expected", "counterfactual"])
+@pytest.mark.parametrize("actor_loss", ["expected", "counterfactual", "forward_kl"])
 def test_learn_runs_and_updates(policy: str, actor_loss: str) -> None:
     model = small_model(policy, actor_loss=actor_loss).learn(120)
     assert model.num_timesteps >= 120 and model._n_updates > 0
@@ -88,6 +88,32 @@ def test_bad_arguments_raise() -> None:
         small_model(policy_kwargs={"preset": "huge"})
     with pytest.raises(ValueError, match="ent_coef"):
         small_model(ent_coef="learned")
+    with pytest.raises(ValueError, match="actor_neighbor_actions"):
+        small_model(actor_neighbor_actions="buffer")
+
+
+@pytest.mark.parametrize("source", ["replay", "policy"])
+def test_the_actor_is_trained_on_critic_values_with_the_chosen_neighbour_actions(source: str) -> None:
+    model = small_model(actor_neighbor_actions=source, actor_loss="expected")
+    model.learn(60)  # random actions until learning_starts fill the buffer
+    with th.no_grad():  # the current policy now always chooses action 2
+        model.actor.decoder[-1].weight.zero_()
+        model.actor.decoder[-1].bias.copy_(th.tensor([0.0, 0.0, 50.0, 0.0, 0.0]))
+    calls: list[th.Tensor] = []
+    original = model.critic.forward
+    model.critic.forward = lambda obs, actions: calls.append(actions) or original(obs, actions)
+    data = model.replay_buffer.sample(24)
+    model._gradient_step(data, {"actor_loss": [], "critic_loss": [], "ent_coef": [], "entropy": []})
+    replayed = neighbor_action_onehot(data.actions, data.observations)
+    present = data.observations.slot_mask[:, 1:] > 0
+    assert present.any() and not (data.actions == 2).all()
+    th.testing.assert_close(calls[0], replayed)  # the critic's own loss always uses the stored actions
+    if source == "replay":
+        assert len(calls) == 1
+    else:
+        assert len(calls) == 2
+        chosen = calls[1][:, 1:].argmax(dim=-1)
+        assert bool((chosen[present] == 2).all()) and bool((calls[1][:, 1:][~present] == 0).all())
 
 
 def test_paper_preset_has_the_authors_widths() -> None:
@@ -186,6 +212,27 @@ def batch_from_env(seed: int = 0) -> tuple[SACHA, MultiAgentObservation]:
 def critic_q(model: SACHA, obs: MultiAgentObservation, actions: th.Tensor) -> th.Tensor:
     with th.no_grad():
         return model.critic(obs, neighbor_action_onehot(actions, obs))
+
+
+def test_critic_memory_option_reads_only_the_agents_own_memory(tmp_path) -> None:
+    model = small_model(policy_kwargs={"features_extractor_kwargs": SMALL, "critic_memory": True})
+    model.learn(60)
+    obs = to_observation(model.get_env().reset(), model.device)
+    rows = obs.fov.shape[0]
+    actions = th.randint(0, 5, (rows,))
+    memory = th.randn(rows, model.policy.hidden_size)
+    with th.no_grad():
+        base = model.critic(obs, neighbor_action_onehot(actions, obs), memory)
+        changed = memory.clone()
+        changed[0] += 1.0
+        q = model.critic(obs, neighbor_action_onehot(actions, obs), changed)
+    assert not th.allclose(q[:, 0], base[:, 0])
+    # each row's critic reads its own memory only: row 0's memory changes row 0's Q and nothing else
+    th.testing.assert_close(q[:, 1:], base[:, 1:])
+    with pytest.raises(ValueError, match="memory"):
+        model.critic(obs, neighbor_action_onehot(actions, obs))
+    model.save(tmp_path / "m.zip")
+    assert SACHA.load(tmp_path / "m.zip").policy.critic_memory
 
 
 def test_critic_sees_only_the_subgroup() -> None:

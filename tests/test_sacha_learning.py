@@ -1,4 +1,4 @@
-"""The small learning task: one agent on empty 8 x 8 maps must be solved by the deterministic policy."""
+"""The small learning tasks: one agent on empty 8 x 8 maps, then a small team, solved by the deterministic policy."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ import pytest
 
 from sb3_sacha import SACHA, AgentVecEnv
 from sb3_sacha.envs import make_pomapf
+from sb3_sacha.evaluation.runner import rollout
 
 
 def single_agent_venv(seed: int) -> AgentVecEnv:
@@ -28,3 +29,23 @@ def test_one_agent_on_empty_maps_is_solved_with_library_defaults() -> None:
         obs, _, starts, infos = venv.step(actions)
         successes += [info["episode_metrics"]["success"] for info in infos if "episode_metrics" in info]
     assert np.mean(successes) >= 0.95
+
+
+def small_team_venv(instances: int, seed: int) -> AgentVecEnv:
+    venv = AgentVecEnv([lambda: make_pomapf("POMAPF-v0", num_agents=SMALL_TEAM, map_size=6, density=0.1, max_episode_steps=24)
+                        for _ in range(instances)])
+    venv.seed(seed)
+    return venv
+
+
+SMALL_TEAM, SMALL_TEAM_STEPS = 3, 20_000
+
+
+@pytest.mark.slow
+def test_a_small_team_learns_to_reach_its_goals_with_library_defaults() -> None:
+    """The reference task made small enough for the suite: 3 agents on 6 x 6 maps of density 0.1."""
+    before = SACHA("AttnPolicy", small_team_venv(8, 0), seed=0)
+    untrained = [episode.env_metrics["success"] for episode in rollout(small_team_venv(100, 4321), before)]
+    model = before.learn(SMALL_TEAM_STEPS)
+    trained = [episode.env_metrics["success"] for episode in rollout(small_team_venv(100, 4321), model)]
+    assert np.mean(trained) >= 0.8 > np.mean(untrained) + 0.3

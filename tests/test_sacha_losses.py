@@ -79,6 +79,30 @@ def test_the_baseline_does_not_bias_the_policy_gradient() -> None:
     th.testing.assert_close(grads[0], grads[1], rtol=1e-5, atol=1e-6)
 
 
+def test_forward_kl_actor_loss_pulls_the_policy_to_the_boltzmann_policy_of_the_critic() -> None:
+    logits0, q = random_case(seed=3)
+    alpha, weights = 0.25, th.linspace(0.5, 1.5, 7)
+    logits = logits0.clone().requires_grad_(True)
+    losses.forward_kl_actor_loss(q, F.log_softmax(logits, -1), alpha, weights).backward()
+    boltzmann = F.softmax(q / alpha, dim=-1)
+    # d/dlogits of -sum_a p*(a) log pi(a) is pi - p*, per row weighted, averaged over rows
+    th.testing.assert_close(logits.grad, weights[:, None] * (F.softmax(logits0, -1) - boltzmann) / 7)
+    # the same fixed point as the reverse KL (discrete SAC): at pi = softmax(Q / alpha) both gradients vanish
+    for loss_fn in (losses.forward_kl_actor_loss, losses.expected_actor_loss):
+        at_target = (q / alpha).clone().requires_grad_(True)
+        loss_fn(q, F.log_softmax(at_target, -1), alpha, weights).backward()
+        th.testing.assert_close(at_target.grad, th.zeros_like(q), atol=1e-6, rtol=0)
+    # unlike the reverse KL, an action the policy has nearly ruled out still gets a full-size push when Q favours it
+    ruled_out = th.tensor([[8.0, 0.0, 0.0, 0.0, 0.0]], requires_grad=True)
+    favoured = th.tensor([[0.0, 1.0, 0.0, 0.0, 0.0]])
+    grads = []
+    for loss_fn in (losses.forward_kl_actor_loss, losses.expected_actor_loss):
+        ruled_out.grad = None
+        loss_fn(favoured, F.log_softmax(ruled_out, -1), 0.1, th.ones(1)).backward()
+        grads.append(-ruled_out.grad[0, 1].item())
+    assert grads[0] > 0.9 and 0.0 < grads[1] < 0.01
+
+
 def test_gcn_normalisation_against_a_hand_computed_path_graph() -> None:
     adjacency = th.tensor([[0, 1, 0], [1, 0, 1], [0, 1, 0]], dtype=th.float32)
     # A~ = A + I has degrees 2, 3, 2

@@ -51,6 +51,16 @@ def expected_actor_loss(q_values: th.Tensor, log_probs: th.Tensor, alpha: th.Ten
     return (weights * (probs * (alpha * log_probs - q_values)).sum(dim=-1)).mean()
 
 
+def forward_kl_actor_loss(q_values: th.Tensor, log_probs: th.Tensor, alpha: th.Tensor | float, weights: th.Tensor) -> th.Tensor:
+    """KL(softmax(Q/alpha) || pi) up to a constant: the same soft-greedy target, with gradient pi - softmax(Q/alpha).
+
+    The reverse KL of ``expected_actor_loss`` scales the gradient of every action by its own probability, so an
+    action the policy has nearly ruled out recovers slowly when the critic comes to prefer it; this one does not.
+    """
+    target = th.softmax(q_values.detach() / alpha, dim=-1)
+    return -(weights * (target * log_probs).sum(dim=-1)).mean()
+
+
 def entropy(log_probs: th.Tensor) -> th.Tensor:
     """(B,) entropy of each row's action distribution."""
     return -(log_probs.exp() * log_probs).sum(dim=-1)

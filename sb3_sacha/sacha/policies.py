@@ -129,7 +129,8 @@ class AgentCentredCritic(nn.Module):
     """
 
     def __init__(self, fov_size: int, features_dim: int = 128, channels: int = 32, residual_blocks: int = 0,
-                 num_heads: int = 2, n_critics: int = 2, shared_encoder: SlotEncoder | None = None) -> None:
+                 num_heads: int = 2, n_critics: int = 2, shared_encoder: SlotEncoder | None = None,
+                 memory_size: int = 0) -> None:
         super().__init__()
         # a shared encoder (the actor's) is used detached and kept out of this module's parameters
         self._shared_encoder = (shared_encoder,) if shared_encoder is not None else None
@@ -138,14 +139,25 @@ class AgentCentredCritic(nn.Module):
         self.action_tokens = nn.ModuleList(nn.Linear(features_dim + N_ACTIONS, features_dim) for _ in range(n_critics))
         self.attentions = nn.ModuleList(SlotAttention(features_dim, num_heads) for _ in range(n_critics))
         self.decoders = nn.ModuleList(mlp(features_dim, features_dim, N_ACTIONS) for _ in range(n_critics))
+        # the agent's own actor memory (its observation history), added to its own token (critic_memory option)
+        self.memory_size = memory_size
+        self.memory = nn.Linear(memory_size, features_dim) if memory_size else None
 
-    def forward(self, obs: MultiAgentObservation, neighbor_actions: th.Tensor) -> th.Tensor:
-        """neighbor_actions (B, K, 5) one-hot (zero for slot 0 and empty slots) -> (n_critics, B, 5)."""
+    def forward(self, obs: MultiAgentObservation, neighbor_actions: th.Tensor, memory: th.Tensor | None = None) -> th.Tensor:
+        """neighbor_actions (B, K, 5) one-hot (zero for slot 0 and empty slots) -> (n_critics, B, 5).
+
+        ``memory`` (B, H): the agent's actor memory after this observation, needed when the critic reads it.
+        """
         if self._shared_encoder is not None:
             with th.no_grad():
                 encoded = self._shared_encoder[0](obs.fov)
         else:
             encoded = self.encoder(obs.fov)
+        if self.memory is not None:
+            if memory is None:
+                raise ValueError("this critic reads the agent's memory: pass memory=")
+            own = encoded[:, :1] + self.memory(memory.detach()).unsqueeze(1)
+            encoded = th.cat([own, encoded[:, 1:]], dim=1)
         tokens = th.cat([encoded, neighbor_actions], dim=-1)
         return th.stack([
             decoder(attention(th.relu(embed(tokens)), obs.slot_mask))
@@ -168,6 +180,7 @@ class SACHAPolicy(BasePolicy):
     :param communication: add the GCN communication module (SACHA(C)).
     :param share_features_extractor: give the critic the actor's slot encoder (detached) instead of its own.
     :param target_actor: keep a Polyak-averaged copy of the actor (the paper's θ̄) for the TD target of Eq. 3.
+    :param critic_memory: the critic also reads the agent's own actor memory (its observation history, detached).
     """
 
     def __init__(
@@ -184,6 +197,7 @@ class SACHAPolicy(BasePolicy):
         gcn_activation: type[nn.Module] = nn.Sigmoid,
         share_features_extractor: bool = False,
         target_actor: bool = False,
+        critic_memory: bool = False,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
         normalize_images: bool = False,
@@ -207,6 +221,7 @@ class SACHAPolicy(BasePolicy):
         self.gcn_activation = gcn_activation
         self.share_features_extractor = share_features_extractor
         self.target_actor = target_actor
+        self.critic_memory = critic_memory
         self._build(lr_schedule)
 
     def _build(self, lr_schedule: Schedule) -> None:
@@ -222,6 +237,9 @@ class SACHAPolicy(BasePolicy):
                          if key in self.features_extractor_kwargs}
         side = self.observation_space["fov"].shape[-1]
         shared = self.actor.extractor.encoder if self.share_features_extractor else None
+        if self.critic_memory and not self.hidden_size:
+            raise ValueError("critic_memory needs an actor with memory")
+        critic_kwargs["memory_size"] = self.hidden_size if self.critic_memory else 0
         self.critic = AgentCentredCritic(side, n_critics=self.n_critics, shared_encoder=shared, **critic_kwargs)
         self.critic_target = AgentCentredCritic(side, n_critics=self.n_critics, shared_encoder=shared, **critic_kwargs)
         self.critic_target.load_state_dict(self.critic.state_dict())
@@ -246,6 +264,7 @@ class SACHAPolicy(BasePolicy):
             gcn_activation=self.gcn_activation,
             share_features_extractor=self.share_features_extractor,
             target_actor=self.target_actor,
+            critic_memory=self.critic_memory,
             optimizer_class=self.optimizer_class,
             optimizer_kwargs=self.optimizer_kwargs,
         )

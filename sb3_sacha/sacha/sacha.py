@@ -27,7 +27,8 @@ from sb3_sacha.sacha import losses
 from sb3_sacha.sacha.policies import AttnCommPolicy, AttnPolicy, SACHAPolicy, neighbor_action_onehot
 
 SelfSACHA = TypeVar("SelfSACHA", bound="SACHA")
-ACTOR_LOSSES = ("expected", "counterfactual")
+ACTOR_LOSSES = ("expected", "counterfactual", "forward_kl")
+ACTOR_NEIGHBOR_ACTIONS = ("replay", "policy")
 #: default learning rate: linear from 3e-4 to 3e-5 over learn() (damps the late oscillation of the policy)
 DEFAULT_LEARNING_RATE = LinearSchedule(3e-4, 3e-5, 1.0)
 #: "auto" target entropy: from START to END fractions of the uniform policy's entropy ln(5), linearly over learn()
@@ -99,10 +100,15 @@ class SACHA(OffPolicyAlgorithm):
     :param ent_coef: entropy temperature alpha: a float, or ``"auto"`` / ``"auto_<init>"`` to learn it.
     :param target_entropy: entropy the learned temperature aims at: a float, a schedule of SB3's progress_remaining,
         or ``"auto"``: linear from 0.3 ln(5) to 0.03 ln(5) over ``learn()`` (docs/algorithm.md).
-    :param actor_loss: ``"expected"`` (exact discrete expectation) or ``"counterfactual"`` (Eq. 5 with Eq. 6).
+    :param gamma: discount of the TD target (Eq. 3); 0.95 by default, measured against SB3's 0.99 (docs/algorithm.md).
+        The environment's own ``gamma`` is the gamma of the reward shaping (Eq. 1).
+    :param actor_loss: ``"forward_kl"`` (default: cross-entropy from the critic's Boltzmann policy softmax(Q/alpha)),
+        ``"expected"`` (discrete SAC's exact expectation, the reverse KL) or ``"counterfactual"`` (Eq. 5 with Eq. 6).
     :param target_update_interval: gradient steps between Polyak updates of the target critic.
     :param greedy_rollouts: fraction of the instances whose agents act by the argmax during rollouts (the others
         sample), so that the replay holds the states where the deterministic policy stalls (docs/algorithm.md).
+    :param actor_neighbor_actions: the neighbours' actions a_N(i) in the critic values the actor is trained on:
+        ``"replay"`` (those stored with the experience) or ``"policy"`` (drawn from the current policy).
     :param n_steps: length of the TD returns: 1 is Eq. 3 as written; ``n > 1`` sums the rewards of up to n steps of
         the episode before bootstrapping with gamma^n, as DHC (whose rewards the paper uses) does (docs/algorithm.md).
     Other parameters as in SB3's SAC; ``buffer_size``, ``learning_starts`` and ``batch_size`` count agent rows.
@@ -112,6 +118,7 @@ class SACHA(OffPolicyAlgorithm):
     policy: SACHAPolicy
     n_steps: int = 1  # zips saved before these options existed
     greedy_rollouts: float = 0.0
+    actor_neighbor_actions: str = "replay"
 
     def __init__(
         self,
@@ -122,15 +129,16 @@ class SACHA(OffPolicyAlgorithm):
         learning_starts: int = 2_000,
         batch_size: int = 256,
         tau: float = 0.005,
-        gamma: float = 0.99,
+        gamma: float = 0.95,
         train_freq: int | tuple[int, str] = 1,
         gradient_steps: int = 1,
         ent_coef: str | float = "auto_0.05",
         target_entropy: str | float = "auto",
-        actor_loss: str = "expected",
+        actor_loss: str = "forward_kl",
         target_update_interval: int = 1,
         n_steps: int = 1,
         greedy_rollouts: float = 0.0,
+        actor_neighbor_actions: str = "replay",
         replay_buffer_kwargs: dict[str, Any] | None = None,
         policy_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
@@ -142,6 +150,8 @@ class SACHA(OffPolicyAlgorithm):
     ) -> None:
         if actor_loss not in ACTOR_LOSSES:
             raise ValueError(f"actor_loss must be one of {ACTOR_LOSSES}, got {actor_loss!r}")
+        if actor_neighbor_actions not in ACTOR_NEIGHBOR_ACTIONS:
+            raise ValueError(f"actor_neighbor_actions must be one of {ACTOR_NEIGHBOR_ACTIONS}, got {actor_neighbor_actions!r}")
         if not 0.0 <= greedy_rollouts <= 1.0:
             raise ValueError(f"greedy_rollouts must be in [0, 1], got {greedy_rollouts!r}")
         super().__init__(
@@ -174,6 +184,7 @@ class SACHA(OffPolicyAlgorithm):
         self.target_update_interval = target_update_interval
         self.n_steps = n_steps  # checked by the replay buffer
         self.greedy_rollouts = float(greedy_rollouts)
+        self.actor_neighbor_actions = actor_neighbor_actions
         self.log_ent_coef: th.Tensor | None = None
         self.ent_coef_optimizer: th.optim.Optimizer | None = None
         self._last_hidden: np.ndarray | None = None
@@ -286,29 +297,38 @@ class SACHA(OffPolicyAlgorithm):
             self.ent_coef_optimizer.zero_grad()
             ent_coef_loss.backward()
             self.ent_coef_optimizer.step()
+        memory = next_hidden.detach() if next_hidden is not None else None  # the agent's memory after obs
         if data.next_hidden is not None and next_hidden is not None:
             next_hidden = data.next_hidden  # n-step returns: the stored memory before the bootstrap observation
         with th.no_grad():
             # the paper's target actor θ̄ when the policy keeps one (memory input from the online actor)
             next_actor = self.actor_target if self.actor_target is not None else self.actor
-            next_logits, _ = next_actor(next_obs, next_hidden.detach() if next_hidden is not None else None)
+            next_logits, next_memory = next_actor(next_obs, next_hidden.detach() if next_hidden is not None else None)
             next_log_probs = F.log_softmax(next_logits, dim=-1)
             # neighbours' next actions drawn from the current policy (rows of one step are all in the batch)
             next_actions = th.distributions.Categorical(logits=next_logits).sample()
-            next_q = self.critic_target(next_obs, neighbor_action_onehot(next_actions, next_obs)).min(dim=0).values
+            next_q = self.critic_target(next_obs, neighbor_action_onehot(next_actions, next_obs), next_memory)
+            next_q = next_q.min(dim=0).values
             next_value = losses.soft_state_value(next_q, next_log_probs.exp(), next_log_probs, alpha)
             discount = data.discounts if data.discounts is not None else self.gamma
             target = losses.td_target(data.rewards, data.dones, discount, next_value)
         neighbor_actions = neighbor_action_onehot(data.actions, obs)
-        q_values = self.critic(obs, neighbor_actions)
+        q_values = self.critic(obs, neighbor_actions, memory)
         q_taken = q_values.gather(-1, data.actions.view(1, -1, 1).expand(q_values.shape[0], -1, 1)).squeeze(-1)
         critic_loss = losses.critic_loss(q_taken, target, weights)
         self.critic.optimizer.zero_grad()
         critic_loss.backward()
         self.critic.optimizer.step()
-        q_pi = q_values.detach().min(dim=0).values
+        if self.actor_neighbor_actions == "policy":
+            with th.no_grad():  # the neighbours act by the current policy, as the agent's own a_i ~ pi in Eq. 5
+                current = th.distributions.Categorical(logits=logits.detach()).sample()
+                q_pi = self.critic(obs, neighbor_action_onehot(current, obs), memory).min(dim=0).values
+        else:
+            q_pi = q_values.detach().min(dim=0).values
         if self.actor_loss == "expected":
             actor_loss = losses.expected_actor_loss(q_pi, log_probs, alpha, weights)
+        elif self.actor_loss == "forward_kl":
+            actor_loss = losses.forward_kl_actor_loss(q_pi, log_probs, alpha, weights)
         else:
             sampled = th.distributions.Categorical(logits=logits.detach()).sample()
             actor_loss = losses.counterfactual_actor_loss(q_pi, log_probs, sampled, alpha, weights)

@@ -20,7 +20,7 @@ def sample_sacha_params(trial: optuna.Trial, n_actions: int, n_envs: int, additi
         "tau": trial.suggest_float("tau", 0.001, 0.02, log=True),
         "gradient_steps": trial.suggest_int("gradient_steps", 1, 2),
         "ent_coef_init": trial.suggest_float("ent_coef_init", 0.01, 0.2, log=True),
-        "actor_loss": trial.suggest_categorical("actor_loss", ["expected", "counterfactual"]),
+        "actor_loss": trial.suggest_categorical("actor_loss", ["expected", "counterfactual", "forward_kl"]),
     }
     trial.set_user_attr("batch_size", 2 ** params["batch_size_pow"])
     return convert_sacha_params(params)
