@@ -3,8 +3,12 @@
     python benchmarks/learning.py --task single   # 1 agent on empty 8x8 maps
     python benchmarks/learning.py --task reference --policy AttnPolicy --steps 300000   # issue #3's reference task
 
+    python benchmarks/learning.py --task reference --load model.zip --episodes 500 [--shield]   # evaluate only
+    python benchmarks/learning.py --task reference --baseline greedy --episodes 500
+
 Prints the success rate (and average step per agent) of the deterministic and of the stochastic policy on 100
-unseen instances of the same kind at every evaluation point: the learning curves of docs/benchmarks.md.
+unseen instances of the same kind at every evaluation point: the learning curves of docs/benchmarks.md. Every
+instance counts once (its first episode).
 """
 
 from __future__ import annotations
@@ -20,7 +24,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import LinearSchedule
 
 from sb3_sacha import SACHA, AgentVecEnv
-from sb3_sacha.baselines import BASELINES, make_baseline
+from sb3_sacha.baselines import BASELINES, ShieldedPolicy, make_baseline
 from sb3_sacha.envs import make_pomapf
 from sb3_sacha.evaluation.runner import rollout
 from sb3_sacha.sacha.sacha import AUTO_ENTROPY_START
@@ -28,6 +32,7 @@ from sb3_sacha.sacha.sacha import AUTO_ENTROPY_START
 TASKS = {
     "single": {"num_agents": 1, "map_size": 8, "density": 0.0, "max_episode_steps": 32},
     "reference": {"num_agents": 4, "map_size": 8, "density": 0.15, "max_episode_steps": 64},
+    "small": {"num_agents": 2, "map_size": 6, "density": 0.1, "max_episode_steps": 24},  # tests/test_sacha_learning.py
 }
 
 
@@ -89,17 +94,24 @@ def main() -> None:
     parser.add_argument("--env-kwargs", default="{}", help="JSON of extra POMAPF-v0 keyword arguments (e.g. rewards)")
     parser.add_argument("--load", default=None, help="evaluate this saved model (no training)")
     parser.add_argument("--baseline", choices=sorted(BASELINES), default=None, help="evaluate this baseline (no training)")
+    parser.add_argument("--shield", action="store_true", help="evaluate --load through the CS-PIBT collision shield")
     parser.add_argument("--episodes", type=int, default=100, help="unseen instances per evaluation")
     parser.add_argument("--eval-seed", type=int, default=10_000, help="seed of the unseen instances")
     args = parser.parse_args()
     ENV_KWARGS.update(json.loads(args.env_kwargs))
     th.set_num_threads(2)
     if args.load or args.baseline:
-        subject = SACHA.load(args.load, device="cpu") if args.load else (lambda venv: make_baseline(args.baseline, venv))
+        if args.load:
+            model = SACHA.load(args.load, device="cpu")
+            subject = (lambda venv: ShieldedPolicy(model, venv, seed=args.eval_seed)) if args.shield else model
+        else:
+            subject = lambda venv: make_baseline(args.baseline, venv)  # noqa: E731
         for deterministic in (True, False) if args.load else (True,):
             result = evaluate(subject, args.task, args.episodes, args.eval_seed, deterministic)
-            print(f"{args.load or args.baseline}: {'deterministic' if deterministic else 'stochastic'} success "
-                  f"{result['success']:.3f} (avg step {result['avg_step']:.1f}) on {args.episodes} instances", flush=True)
+            name = f"{args.load or args.baseline}{' + shield' if args.shield else ''}"
+            mode = "deterministic" if deterministic else "stochastic"
+            print(f"{name}: {mode} success {result['success']:.3f} (avg step {result['avg_step']:.1f}) "
+                  f"on {args.episodes} instances", flush=True)
         return
     kwargs = json.loads(args.kwargs)
     if args.entropy_end is not None:

@@ -101,7 +101,7 @@ def test_the_actor_is_trained_on_critic_values_with_the_chosen_neighbour_actions
         model.actor.decoder[-1].bias.copy_(th.tensor([0.0, 0.0, 50.0, 0.0, 0.0]))
     calls: list[th.Tensor] = []
     original = model.critic.forward
-    model.critic.forward = lambda obs, actions: calls.append(actions) or original(obs, actions)
+    model.critic.forward = lambda obs, actions, *rest: calls.append(actions) or original(obs, actions, *rest)
     data = model.replay_buffer.sample(24)
     model._gradient_step(data, {"actor_loss": [], "critic_loss": [], "ent_coef": [], "entropy": []})
     replayed = neighbor_action_onehot(data.actions, data.observations)

@@ -2,14 +2,16 @@
 # for `python -m sb3_sacha.train --algo sacha_c --env ENV`.
 #
 # From the paper (Section VI-A): the 9 x 9 field of view (fov_size) with K = 3 slots (num_neighbors), HuRL's
-#   lambda 0.1 and gamma 0.99, the curriculum from 2 agents on 10 x 10 maps until maps exceed 100 x 100 or agents
+#   lambda 0.1 and the shaping gamma 0.99 of Eq. 1 (env_kwargs; the TD discount is SACHA's gamma, 0.95), the
+#   curriculum from 2 agents on 10 x 10 maps until maps exceed 100 x 100 or agents
 #   exceed 72 (max_map_size, max_agents), obstacle densities from the triangular distribution on [0, 0.5] with mode
 #   0.33 (density: null), 256 steps per episode (the paper's test limit on random maps).
 # Not in the paper, chosen and tested here on 2 CPU cores:
 #   * POMAPF-v0: the reference task of benchmarks/learning.py (8 instances of 4 agents, 8 x 8 maps, density 0.15,
-#     64 steps), 0.63 / 0.95 deterministic / stochastic success after 300k agent-steps (docs/benchmarks.md), with the
-#     library defaults for the SAC settings (learning rate 3e-4 -> 3e-5, batch 256 agent rows, buffer 1M, temperature
-#     auto_0.05 towards an annealed target entropy) and the "cpu" network preset ("paper" gives the authors' widths,
+#     64 steps), 0.68 / 0.93 deterministic / stochastic success on 500 unseen instances after 300k agent-steps
+#     (docs/benchmarks.md), with the library defaults for the SAC settings (TD discount 0.95, forward-KL actor loss,
+#     learning rate 3e-4 -> 3e-5, batch 256 agent rows, buffer 1M, temperature auto_0.05 towards an annealed target
+#     entropy) and the "cpu" network preset ("paper" gives the authors' widths,
 #     slow on a CPU).
 #   * the curriculum's promotion rule: success >= 0.9 over the last 100 counted episodes of a task (DHC's values),
 #     + 1 agent / + 5 map cells per promotion (DHC's steps), at most 0.2 agents per map cell, 72 agent rows (so the

@@ -51,7 +51,9 @@ def expected_actor_loss(q_values: th.Tensor, log_probs: th.Tensor, alpha: th.Ten
     return (weights * (probs * (alpha * log_probs - q_values)).sum(dim=-1)).mean()
 
 
-def forward_kl_actor_loss(q_values: th.Tensor, log_probs: th.Tensor, alpha: th.Tensor | float, weights: th.Tensor) -> th.Tensor:
+def forward_kl_actor_loss(
+    q_values: th.Tensor, log_probs: th.Tensor, alpha: th.Tensor | float, weights: th.Tensor
+) -> th.Tensor:
     """KL(softmax(Q/alpha) || pi) up to a constant: the same soft-greedy target, with gradient pi - softmax(Q/alpha).
 
     The reverse KL of ``expected_actor_loss`` scales the gradient of every action by its own probability, so an
