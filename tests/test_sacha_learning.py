@@ -42,7 +42,8 @@ def small_team_venv(instances: int, seed: int) -> AgentVecEnv:
 def test_a_small_team_learns_to_reach_its_goals_with_library_defaults() -> None:
     """`benchmarks/learning.py --task small`: 6 instances of 2 agents on 6 x 6 maps of density 0.1, 24 steps.
 
-    Measured: deterministic 0.82 after 20k agent-steps (greedy: 0.85); the untrained policy solves none.
+    Measured with `benchmarks/learning.py --task small --steps 20000 --instances 6`: deterministic 0.82 after 20k
+    agent-steps (greedy: 0.85); the untrained policy solves none.
     """
     model = SACHA("AttnPolicy", small_team_venv(6, 0), seed=0)
     untrained = np.mean([episode.env_metrics["success"] for episode in rollout(small_team_venv(100, 4321), model)])

@@ -140,7 +140,6 @@ class AgentCentredCritic(nn.Module):
         self.attentions = nn.ModuleList(SlotAttention(features_dim, num_heads) for _ in range(n_critics))
         self.decoders = nn.ModuleList(mlp(features_dim, features_dim, N_ACTIONS) for _ in range(n_critics))
         # the agent's own actor memory (its observation history), added to its own token (critic_memory option)
-        self.memory_size = memory_size
         self.memory = nn.Linear(memory_size, features_dim) if memory_size else None
 
     def forward(self, obs: MultiAgentObservation, neighbor_actions: th.Tensor, memory: th.Tensor | None = None) -> th.Tensor:
