@@ -16,6 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from sb3_sacha.envs.config import DEFAULT_VERTEX_CONFLICTS, VERTEX_CONFLICT_RULES
 from sb3_sacha.envs.maps import MAPS_PATH_ENV, SCEN_PATH_ENV, find_scen_files, read_scen, search_dirs
 from sb3_sacha.evaluation.atomic import atomic_dir, atomic_file
 from sb3_sacha.evaluation.paper import PAPER_AGENTS, PAPER_MAPS, paper_max_steps
@@ -83,6 +84,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="observation slots K, must match the model (default: 3)")
     parser.add_argument("--heuristic-norm", choices=("relative", "global"), default="relative",
                         help="heuristic channel normalisation of the model's training (default: relative)")
+    parser.add_argument("--vertex-conflicts", choices=VERTEX_CONFLICT_RULES, default=DEFAULT_VERTEX_CONFLICTS,
+                        help="who enters a cell several agents move into (docs/environment.md; default: %(default)s)")
     parser.add_argument("--from-json", type=Path, nargs="+", metavar="FILE",
                         help="run nothing: report the results of earlier --out files (table, --markdown, --figure)")
     parser.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
@@ -208,7 +211,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.figure is not None:
         require_matplotlib()
     settings = plan_settings(args)
-    env_settings = EnvSettings(args.fov_size, args.num_neighbors, args.heuristic_norm)
+    env_settings = EnvSettings(args.fov_size, args.num_neighbors, args.heuristic_norm, args.vertex_conflicts)
     source: PolicySource = resolve_policy(args.policy, args.shield, args.fov_size, args.num_neighbors)
     began = time.perf_counter()
     rows = run_settings(settings, source, env_settings, args.seed, args.deterministic, args.save_paths is not None,
@@ -221,7 +224,7 @@ def _run(args: argparse.Namespace) -> int:
         "seed": args.seed, "deterministic": args.deterministic, "workers": args.workers,
         "maps_dir": str(args.maps_dir) if args.maps_dir else None, "scen_dir": str(args.scen_dir) if args.scen_dir else None,
         "fov_size": args.fov_size, "num_neighbors": args.num_neighbors, "heuristic_norm": args.heuristic_norm,
-        "wall_s": time.perf_counter() - began, "version": _version(),
+        "vertex_conflicts": args.vertex_conflicts, "wall_s": time.perf_counter() - began, "version": _version(),
     }
     if args.save_paths is not None:
         _write_solutions(args.save_paths, solutions)

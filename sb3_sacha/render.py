@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from sb3_sacha.envs.config import DEFAULT_VERTEX_CONFLICTS, VERTEX_CONFLICT_RULES
 from sb3_sacha.envs.maps import load_map, read_scen
 from sb3_sacha.envs.pomapf import POMAPFEnv
 from sb3_sacha.envs.rendering import BACKGROUND, FOV_BACKGROUND, OBSTACLE, agent_colors, goal_colors, render_rgb
@@ -197,6 +198,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--num-neighbors", type=int, default=3, help="observation slots K, must match the model (default: 3)")
     parser.add_argument("--heuristic-norm", choices=("relative", "global"), default="relative",
                         help="heuristic channel normalisation of the model's training (default: relative)")
+    parser.add_argument("--vertex-conflicts", choices=VERTEX_CONFLICT_RULES, default=DEFAULT_VERTEX_CONFLICTS,
+                        help="who enters a cell several agents move into (docs/environment.md; default: %(default)s)")
     return parser
 
 
@@ -205,7 +208,7 @@ def _make_env(args: argparse.Namespace) -> POMAPFEnv:
     name = Path(args.map).stem
     max_steps = args.max_steps if args.max_steps is not None else paper_max_steps(name)
     settings = {"max_episode_steps": max_steps, "fov_size": args.fov_size, "num_neighbors": args.num_neighbors,
-                "heuristic_norm": args.heuristic_norm}
+                "heuristic_norm": args.heuristic_norm, "vertex_conflicts": args.vertex_conflicts}
     if args.agents is not None and args.agents < 1:
         raise ValueError(f"--agents must be positive, got {args.agents}")
     if args.scen is None:

@@ -8,16 +8,17 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sb3_sacha.envs import GridBatch, make_instance, random_grid, sample_instance
-from sb3_sacha.envs.config import DOWN, LEFT, RIGHT, STAY, UP
+from sb3_sacha.envs.config import DEFAULT_VERTEX_CONFLICTS, DOWN, LEFT, RIGHT, STAY, UP, VERTEX_CONFLICT_RULES
 
 FREE_3x3 = np.zeros((3, 3), dtype=bool)
 
 
-def world_with(grid: np.ndarray, starts: list[tuple[int, int]], goals: list[tuple[int, int]] | None = None) -> GridBatch:
+def world_with(grid: np.ndarray, starts: list[tuple[int, int]], goals: list[tuple[int, int]] | None = None,
+               vertex_conflicts: str = DEFAULT_VERTEX_CONFLICTS) -> GridBatch:
     if goals is None:  # any distinct free cells will do when goals do not matter
         free = np.argwhere(~grid)
         goals = [tuple(free[-1 - k]) for k in range(len(starts))]
-    world = GridBatch(fov_size=3, num_neighbors=2)
+    world = GridBatch(fov_size=3, num_neighbors=2, vertex_conflicts=vertex_conflicts)
     world.set_instances([make_instance(grid, np.array(starts), np.array(goals))])
     return world
 
@@ -41,9 +42,40 @@ def test_swap_is_an_edge_conflict_for_both() -> None:
     assert step(world, [RIGHT, LEFT]) == ([(0, 0), (0, 1)], [True, True])
 
 
-def test_vertex_conflict_cancels_every_mover_into_the_cell() -> None:
-    world = world_with(FREE_3x3, [(0, 0), (0, 2), (2, 1)])
+def test_the_default_vertex_rule_is_the_authors_lowest_index_rule() -> None:
+    assert DEFAULT_VERTEX_CONFLICTS == "lowest_index" and GridBatch().vertex_conflicts == "lowest_index"
+
+
+def test_cancel_all_vertex_conflict_cancels_every_mover_into_the_cell() -> None:
+    world = world_with(FREE_3x3, [(0, 0), (0, 2), (2, 1)], vertex_conflicts="cancel_all")
     assert step(world, [RIGHT, LEFT, STAY]) == ([(0, 0), (0, 2), (2, 1)], [True, True, False])
+
+
+def test_lowest_index_vertex_conflict_lets_the_lowest_index_mover_in() -> None:
+    # three movers into the centre: agent 1 has the lowest index of them; agent 0 stays and is not involved
+    world = world_with(FREE_3x3, [(2, 2), (0, 1), (1, 0), (1, 2)], vertex_conflicts="lowest_index")
+    assert step(world, [STAY, DOWN, RIGHT, LEFT]) == ([(2, 2), (1, 1), (1, 0), (1, 2)], [False, False, True, True])
+    # the rule is by index, not by position or direction: the same cells with the indices reversed
+    world = world_with(FREE_3x3, [(1, 2), (1, 0), (0, 1)], vertex_conflicts="lowest_index")
+    assert step(world, [LEFT, RIGHT, DOWN]) == ([(1, 1), (1, 0), (0, 1)], [False, True, True])
+
+
+@pytest.mark.parametrize("rule", VERTEX_CONFLICT_RULES)
+def test_a_cell_that_an_agent_keeps_is_never_entered(rule: str) -> None:
+    # agent 2 stays in the centre: both movers stay, whatever the rule
+    world = world_with(FREE_3x3, [(0, 1), (1, 0), (1, 1)], vertex_conflicts=rule)
+    assert step(world, [DOWN, RIGHT, STAY]) == ([(0, 1), (1, 0), (1, 1)], [True, True, False])
+    # agent 2 tries to leave the centre into the border's obstacle cell, so it stays after all: both movers stay
+    world = world_with(np.array([[0, 0, 0], [0, 0, 0], [0, 1, 0]], dtype=bool), [(0, 1), (1, 0), (1, 1)],
+                       vertex_conflicts=rule)
+    assert step(world, [DOWN, RIGHT, DOWN]) == ([(0, 1), (1, 0), (1, 1)], [True, True, True])
+
+
+@pytest.mark.parametrize("rule", VERTEX_CONFLICT_RULES)
+def test_a_swap_blocks_the_cell_for_a_third_mover(rule: str) -> None:
+    # agents 0 and 1 swap-conflict; agent 2 targets agent 1's cell, which agent 1 keeps
+    world = world_with(FREE_3x3, [(0, 0), (0, 1), (1, 1)], vertex_conflicts=rule)
+    assert step(world, [RIGHT, LEFT, UP]) == ([(0, 0), (0, 1), (1, 1)], [True, True, True])
 
 
 def test_moving_into_a_staying_agent_is_cancelled_and_the_stayer_is_not_collided() -> None:
@@ -58,9 +90,13 @@ def test_blocking_chains_propagate() -> None:
 
 
 def test_a_vertex_conflict_blocks_the_followers_behind_it() -> None:
-    world = world_with(FREE_3x3, [(0, 0), (0, 2), (1, 0)])
-    # agents 0 and 1 both target (0, 1); agent 2 follows agent 0 into (0, 0)
-    assert step(world, [RIGHT, LEFT, UP]) == ([(0, 0), (0, 2), (1, 0)], [True, True, True])
+    # agents 0 and 1 both target (0, 1); agent 2 follows agent 0 into (0, 0), agent 3 follows agent 1 into (0, 2)
+    starts, actions = [(0, 0), (0, 2), (1, 0), (1, 2)], [RIGHT, LEFT, UP, UP]
+    world = world_with(FREE_3x3, starts, vertex_conflicts="cancel_all")
+    assert step(world, actions) == (starts, [True] * 4)
+    # lowest index: agent 0 gets in and agent 2 follows it; agent 1 stays, so agent 3 is blocked behind it
+    world = world_with(FREE_3x3, starts, vertex_conflicts="lowest_index")
+    assert step(world, actions) == ([(0, 1), (0, 2), (0, 0), (1, 2)], [False, True, False, True])
 
 
 def test_following_an_agent_that_moves_away_is_allowed() -> None:
@@ -99,6 +135,8 @@ def test_bad_sizes_raise() -> None:
         GridBatch(num_neighbors=0)
     with pytest.raises(ValueError, match="heuristic_norm"):
         GridBatch(heuristic_norm="max")
+    with pytest.raises(ValueError, match="vertex_conflicts"):
+        GridBatch(vertex_conflicts="random")
 
 
 @st.composite
@@ -114,7 +152,8 @@ def random_batches(draw: st.DrawFn) -> tuple[GridBatch, np.random.Generator]:
             grid[0, 0], free = False, 1
         n = draw(st.integers(1, free))  # up to completely crowded maps
         instances.append(make_instance(grid, *sample_instance(grid, n, rng)))
-    world = GridBatch(fov_size=draw(st.sampled_from([3, 5, 9])), num_neighbors=draw(st.integers(1, 4)))
+    world = GridBatch(fov_size=draw(st.sampled_from([3, 5, 9])), num_neighbors=draw(st.integers(1, 4)),
+                      vertex_conflicts=draw(st.sampled_from(VERTEX_CONFLICT_RULES)))
     world.set_instances(instances)
     return world, rng
 
@@ -169,5 +208,6 @@ def test_replacing_an_instance_by_a_larger_one_keeps_the_other_instances_state()
     world.replace_instances([1], [larger])
     np.testing.assert_array_equal(world.positions(), [[0, 1], [2, 1], [4, 5], [0, 0], [2, 3]])
     assert world.agent_counts.tolist() == [2, 3]
-    # occupancy follows the kept agents: 0 and 1 both moving into (1, 1) is a vertex conflict
-    assert step(world, [DOWN, UP, STAY, STAY, STAY])[1] == [True, True, False, False, False]
+    # occupancy follows the kept agents: 0 and 1 both move into (1, 1), and only agent 0 gets in
+    assert step(world, [DOWN, UP, STAY, STAY, STAY]) == ([(1, 1), (2, 1), (4, 5), (0, 0), (2, 3)],
+                                                        [False, True, False, False, False])

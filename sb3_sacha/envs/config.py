@@ -16,6 +16,11 @@ N_ACTIONS = len(ACTION_NAMES)
 #: Normalisations of the heuristic channel (see docs/environment.md).
 HEURISTIC_NORMS = ("relative", "global")
 
+#: Resolutions of a vertex conflict between moving agents only (see docs/environment.md): ``"lowest_index"`` lets the
+#: lowest-index mover into the cell, as the authors' (and DHC's) environment does; ``"cancel_all"`` makes all stay.
+VERTEX_CONFLICT_RULES = ("lowest_index", "cancel_all")
+DEFAULT_VERTEX_CONFLICTS = "lowest_index"
+
 
 @dataclass(frozen=True)
 class RewardConfig:

@@ -13,7 +13,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sb3_sacha.envs.config import ACTION_DELTAS, HEURISTIC_NORMS, N_ACTIONS, STAY
+from sb3_sacha.envs.config import (
+    ACTION_DELTAS,
+    DEFAULT_VERTEX_CONFLICTS,
+    HEURISTIC_NORMS,
+    N_ACTIONS,
+    STAY,
+    VERTEX_CONFLICT_RULES,
+)
 from sb3_sacha.envs.heuristics import shortest_path_distances
 from sb3_sacha.envs.instances import validate_instance
 from sb3_sacha.envs.kernels import observe_fused
@@ -59,18 +66,24 @@ class GridBatch:
     :param fov_size: side ``L`` of the square field of view (odd).
     :param num_neighbors: number ``K`` of observation slots (the agent itself and its ``K - 1`` nearest visible agents).
     :param heuristic_norm: ``"relative"`` or ``"global"`` normalisation of the heuristic channel.
+    :param vertex_conflicts: who enters a free cell that several agents move into: ``"lowest_index"`` (the agent
+        with the lowest index; the others stay, as in the authors' environment) or ``"cancel_all"`` (all stay).
     """
 
-    def __init__(self, fov_size: int = 9, num_neighbors: int = 3, heuristic_norm: str = "relative") -> None:
+    def __init__(self, fov_size: int = 9, num_neighbors: int = 3, heuristic_norm: str = "relative",
+                 vertex_conflicts: str = DEFAULT_VERTEX_CONFLICTS) -> None:
         if fov_size < 3 or fov_size % 2 == 0:
             raise ValueError(f"fov_size must be an odd integer >= 3, got {fov_size}")
         if num_neighbors < 1:
             raise ValueError(f"num_neighbors must be >= 1, got {num_neighbors}")
         if heuristic_norm not in HEURISTIC_NORMS:
             raise ValueError(f"heuristic_norm must be one of {HEURISTIC_NORMS}, got {heuristic_norm!r}")
+        if vertex_conflicts not in VERTEX_CONFLICT_RULES:
+            raise ValueError(f"vertex_conflicts must be one of {VERTEX_CONFLICT_RULES}, got {vertex_conflicts!r}")
         self.fov_size = fov_size
         self.num_neighbors = num_neighbors
         self.heuristic_norm = heuristic_norm
+        self.vertex_conflicts = vertex_conflicts
         self.pad = fov_size // 2
         radius = np.arange(-self.pad, self.pad + 1)
         self._win_dr = np.repeat(radius, fov_size)  # (A,) row offset of each window cell, row-major
@@ -223,8 +236,10 @@ class GridBatch:
         """Apply one joint action, resolving conflicts simultaneously; return (n,) collided flags.
 
         A move is cancelled (the agent stays and counts as collided) when it would leave the map or enter an
-        obstacle, swap cells with another agent, or end in a cell that another agent also ends in (a staying agent
-        included); cancellations are repeated until none is left, so blocked agents block the ones behind them.
+        obstacle, swap cells with another agent, or end in a cell that another agent also ends in: always when that
+        agent stays, and, when only movers claim the cell, for all of them (``"cancel_all"``) or all but the lowest
+        index (``"lowest_index"``, which resolves swaps before vertex conflicts, as the authors' code does).
+        Cancellations are repeated until none is left, so blocked agents block the ones behind them.
         """
         actions = np.asarray(actions)
         if actions.shape != (self.num_agents,):
@@ -244,14 +259,24 @@ class GridBatch:
         size = occupant.size
         while moving.any():
             movers = np.flatnonzero(moving)
-            # vertex conflicts: a mover's target cell is the target of another agent (movers and stayers alike)
-            counts = np.bincount(target, minlength=size)
-            conflict = counts[target[movers]] > 1
+            claimed = target[movers]
             # edge conflicts: the agent in the target cell moves into the mover's cell
-            other = occupant[target[movers]]
+            other = occupant[claimed]
             swap = other >= 0
             swap[swap] = target[other[swap]] == current[movers[swap]]
-            conflict |= swap
+            # vertex conflicts: a mover's target cell is the target of another agent (movers and stayers alike)
+            vertex = np.bincount(target, minlength=size)[claimed] > 1
+            if self.vertex_conflicts == "cancel_all":
+                conflict = swap | vertex
+            elif swap.any():
+                conflict = swap  # the authors' order: swaps first, then vertex conflicts against the remaining moves
+            else:
+                # a cell claimed by movers only goes to the lowest-index one of them; movers into a held cell stay
+                held = np.bincount(target[~moving], minlength=size)[claimed] > 0
+                _, first = np.unique(claimed, return_index=True)  # movers are sorted, so the first is the lowest index
+                loser = np.ones(len(movers), dtype=bool)
+                loser[first] = False
+                conflict = vertex & (held | loser)
             if not conflict.any():
                 break
             cancelled = movers[conflict]

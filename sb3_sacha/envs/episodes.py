@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_sacha.envs.config import STAY, RewardConfig
+from sb3_sacha.envs.config import DEFAULT_VERTEX_CONFLICTS, STAY, RewardConfig
 from sb3_sacha.envs.engine import GridBatch, Instance
 
 
@@ -45,8 +45,9 @@ def completion_times(arrival: np.ndarray, success: bool, max_steps: int) -> np.n
 class BatchedEpisodes:
     """A :class:`GridBatch` plus the rules that turn its moves into rewards, episode ends and metrics."""
 
-    def __init__(self, fov_size: int = 9, num_neighbors: int = 3, heuristic_norm: str = "relative") -> None:
-        self.world = GridBatch(fov_size, num_neighbors, heuristic_norm)
+    def __init__(self, fov_size: int = 9, num_neighbors: int = 3, heuristic_norm: str = "relative",
+                 vertex_conflicts: str = DEFAULT_VERTEX_CONFLICTS) -> None:
+        self.world = GridBatch(fov_size, num_neighbors, heuristic_norm, vertex_conflicts)
         self.rules: list[EpisodeRules] = []
 
     def set_instances(self, instances: Sequence[Instance], rules: Sequence[EpisodeRules]) -> None:

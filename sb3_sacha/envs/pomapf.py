@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from sb3_sacha.envs.config import N_ACTIONS, RewardConfig
+from sb3_sacha.envs.config import DEFAULT_VERTEX_CONFLICTS, N_ACTIONS, RewardConfig
 from sb3_sacha.envs.engine import Instance, make_instance
 from sb3_sacha.envs.episodes import BatchedEpisodes, EpisodeRules
 from sb3_sacha.envs.instances import sample_instance
@@ -50,6 +50,8 @@ class POMAPFEnv(gym.Env):
     :param hurl_lambda: lambda of HuRL reward shaping (Eq. 1); 1 turns shaping off.
     :param gamma: the discount used in the shaping term.
     :param heuristic_norm: ``"relative"`` (default, map-size invariant) or ``"global"`` (distance / max distance).
+    :param vertex_conflicts: when several agents move into the same free cell, ``"lowest_index"`` (default, the
+        authors' environment) lets the lowest-index one in and the others stay; ``"cancel_all"`` makes all stay.
     :param rewards: a :class:`RewardConfig` or a dict overriding some of its constants.
     :param seed: seed of the first reset when ``reset`` gets none.
     :param render_mode: ``"ansi"`` or ``"rgb_array"``.
@@ -70,6 +72,7 @@ class POMAPFEnv(gym.Env):
         hurl_lambda: float = 0.1,
         gamma: float = 0.99,
         heuristic_norm: str = "relative",
+        vertex_conflicts: str = DEFAULT_VERTEX_CONFLICTS,
         rewards: RewardConfig | dict[str, float] | None = None,
         seed: int | None = None,
         render_mode: str | None = None,
@@ -99,10 +102,11 @@ class POMAPFEnv(gym.Env):
         self.fov_size = fov_size
         self.num_neighbors = num_neighbors
         self.heuristic_norm = heuristic_norm
+        self.vertex_conflicts = vertex_conflicts
         self.render_mode = render_mode
         self.rules = EpisodeRules(RewardConfig.from_value(rewards), float(hurl_lambda), float(gamma), int(max_episode_steps))
         self.max_episode_steps = self.rules.max_episode_steps
-        self._batch = BatchedEpisodes(fov_size, num_neighbors, heuristic_norm)  # validates the sizes
+        self._batch = BatchedEpisodes(fov_size, num_neighbors, heuristic_norm, vertex_conflicts)  # validates the sizes
         self._slot = 0
         self._attached = False
         self._initial_seed = seed

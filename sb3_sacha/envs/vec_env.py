@@ -66,16 +66,17 @@ class AgentVecEnv(VecEnv):
                 raise TypeError(f"environment {k} is a {type(env).__name__}, AgentVecEnv needs POMAPFEnv instances")
             if env.render_mode != first.render_mode:
                 raise ValueError(f"environment {k} has render_mode={env.render_mode!r}, environment 0 {first.render_mode!r}")
-            settings = (env.fov_size, env.num_neighbors, env.heuristic_norm)
-            if settings != (first.fov_size, first.num_neighbors, first.heuristic_norm):
-                raise ValueError(f"environment {k} has (fov_size, num_neighbors, heuristic_norm)={settings}, "
-                                 f"environment 0 has {(first.fov_size, first.num_neighbors, first.heuristic_norm)}")
+            settings = (env.fov_size, env.num_neighbors, env.heuristic_norm, env.vertex_conflicts)
+            expected = (first.fov_size, first.num_neighbors, first.heuristic_norm, first.vertex_conflicts)
+            if settings != expected:
+                raise ValueError(f"environment {k} has (fov_size, num_neighbors, heuristic_norm, vertex_conflicts)="
+                                 f"{settings}, environment 0 has {expected}")
         counts = np.array([env.num_agents for env in self.envs], dtype=np.int64)
         self.agent_counts = counts
         self.env_row_starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
         self._row_env = np.repeat(np.arange(len(self.envs)), counts)
         num_rows = int(counts.sum())
-        self._batch = BatchedEpisodes(first.fov_size, first.num_neighbors, first.heuristic_norm)
+        self._batch = BatchedEpisodes(first.fov_size, first.num_neighbors, first.heuristic_norm, first.vertex_conflicts)
         for k, env in enumerate(self.envs):
             env._attach(self._batch, k)
         observation_space = row_observation_space(first.num_neighbors, first.fov_size, num_rows, int(counts.max()))

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from sb3_sacha.envs.config import DEFAULT_VERTEX_CONFLICTS
 from sb3_sacha.envs.maps import check_scen_matches_map, load_map, read_scen
 from sb3_sacha.envs.pomapf import POMAPFEnv
 from sb3_sacha.envs.vec_env import AgentVecEnv
@@ -30,11 +31,12 @@ __all__ = ["EnvSettings", "Episode", "Setting", "build_envs", "rollout", "run_se
 
 @dataclass(frozen=True)
 class EnvSettings:
-    """Observation settings of the environments (they must match the model's)."""
+    """Observation settings of the environments (they must match the model's) and their vertex-conflict rule."""
 
     fov_size: int = 9
     num_neighbors: int = 3
     heuristic_norm: str = "relative"
+    vertex_conflicts: str = DEFAULT_VERTEX_CONFLICTS
 
 
 @dataclass(frozen=True)
@@ -74,7 +76,7 @@ def build_envs(setting: Setting, env_settings: EnvSettings) -> list[POMAPFEnv]:
         try:
             env = POMAPFEnv(grid, scenario.starts[:n], scenario.goals[:n], max_episode_steps=setting.max_steps,
                             fov_size=env_settings.fov_size, num_neighbors=env_settings.num_neighbors,
-                            heuristic_norm=env_settings.heuristic_norm)
+                            heuristic_norm=env_settings.heuristic_norm, vertex_conflicts=env_settings.vertex_conflicts)
         except ValueError as error:
             raise ValueError(f"{scen_path}: {error}") from None
         envs.append(env)
