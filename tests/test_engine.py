@@ -181,6 +181,51 @@ def test_random_play_keeps_every_step_a_valid_mapf_step(case: tuple[GridBatch, n
             assert not any((a, o) in moved_from for o, a in moved_from)
 
 
+def reference_lowest_index_step(grid: np.ndarray, positions: np.ndarray, actions: np.ndarray) -> np.ndarray:
+    """The authors' move resolution, agent by agent: walls, then swaps, then vertex conflicts (lowest index enters)."""
+    deltas = np.array([(-1, 0), (1, 0), (0, -1), (0, 1), (0, 0)])
+    current = [tuple(p) for p in positions]
+    target = [tuple(p + deltas[a]) for p, a in zip(positions, actions)]
+    for i, (r, c) in enumerate(target):
+        if not (0 <= r < grid.shape[0] and 0 <= c < grid.shape[1]) or grid[r, c]:
+            target[i] = current[i]
+    moving = [t != c for t, c in zip(target, current)]
+    changed = True
+    while changed:  # swaps
+        changed = False
+        for i in range(len(current)):
+            j = current.index(target[i]) if moving[i] and target[i] in current else -1
+            if j >= 0 and moving[j] and target[j] == current[i]:
+                target[i], target[j], moving[i], moving[j], changed = current[i], current[j], False, False, True
+    changed = True
+    while changed:  # vertex conflicts
+        changed = False
+        for cell in set(target):
+            claimants = [i for i in range(len(current)) if target[i] == cell]
+            if len(claimants) < 2:
+                continue
+            keep = [] if any(not moving[i] for i in claimants) else [min(claimants)]
+            for i in claimants:
+                if moving[i] and i not in keep:
+                    target[i], moving[i], changed = current[i], False, True
+    return np.array(target)
+
+
+@settings(max_examples=60, deadline=None)
+@given(random_batches())
+def test_lowest_index_resolution_equals_an_agent_by_agent_reference(case: tuple[GridBatch, np.random.Generator]) -> None:
+    world, rng = case
+    world.vertex_conflicts = "lowest_index"
+    inst_of = world.agent_instance
+    for _ in range(10):
+        before, actions = world.positions(), rng.integers(0, 5, world.num_agents)
+        world.step(actions)
+        for b, inst in enumerate(world.instances):
+            mine = inst_of == b
+            np.testing.assert_array_equal(world.positions()[mine], reference_lowest_index_step(inst.grid, before[mine],
+                                                                                             actions[mine]))
+
+
 @settings(max_examples=40, deadline=None)
 @given(random_batches())
 def test_compiled_observation_equals_the_numpy_reference(case: tuple[GridBatch, np.random.Generator]) -> None:

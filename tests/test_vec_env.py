@@ -455,13 +455,15 @@ def test_mixing_fov_sizes_raises() -> None:
 
 def test_mixing_vertex_conflict_rules_raises() -> None:
     with pytest.raises(ValueError, match="vertex_conflicts"):
-        AgentVecEnv([sampled(2, (6, 6)), functools.partial(make_random_pomapf, 2, 6, fov_size=FOV, vertex_conflicts="cancel_all")])
+        AgentVecEnv([sampled(2, (6, 6)),
+                     functools.partial(make_random_pomapf, 2, 6, fov_size=FOV, vertex_conflicts="cancel_all")])
 
 
 @pytest.mark.parametrize("rule", ["lowest_index", "cancel_all"])
 def test_the_vertex_conflict_rule_reaches_the_shared_batch(rule: str) -> None:
     grid = np.zeros((1, 3), dtype=bool)  # agents 0 and 1 both move into the middle cell
-    venv = AgentVecEnv([lambda: POMAPFEnv(grid, np.array([[0, 0], [0, 2]]), np.array([[0, 2], [0, 0]]), vertex_conflicts=rule)])
+    starts, goals = np.array([[0, 0], [0, 2]]), np.array([[0, 2], [0, 0]])
+    venv = AgentVecEnv([lambda: POMAPFEnv(grid, starts, goals, vertex_conflicts=rule)])
     venv.reset()
     venv.step(np.array([RIGHT, LEFT]))
     moved = (venv.positions != np.array([[0, 0], [0, 2]])).any(axis=1).tolist()

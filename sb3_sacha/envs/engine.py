@@ -60,6 +60,22 @@ def make_instance(grid: np.ndarray, starts: np.ndarray, goals: np.ndarray, valid
     return Instance(grid, starts, goals, shortest_path_distances(grid, goals))
 
 
+def _vertex_losers(claimed: np.ndarray, kept: np.ndarray, vertex: np.ndarray, size: int) -> np.ndarray:
+    """(m,) movers that lose a vertex conflict under ``"lowest_index"``; ``claimed`` are the movers' cells in index order.
+
+    A cell that an agent keeps (``kept``: cells of the agents that stay) is lost by every mover; a cell claimed by
+    movers only goes to the lowest-index one of them.
+    """
+    held = np.bincount(kept, minlength=size)[claimed] > 0
+    contested = np.flatnonzero(vertex & ~held)
+    loser = held.copy()
+    if contested.size:
+        _, first = np.unique(claimed[contested], return_index=True)  # in index order, so the first is the lowest
+        loser[contested] = True
+        loser[contested[first]] = False
+    return loser
+
+
 class GridBatch:
     """State and rules of a batch of MAPF instances in one flat layout.
 
@@ -270,13 +286,10 @@ class GridBatch:
                 conflict = swap | vertex
             elif swap.any():
                 conflict = swap  # the authors' order: swaps first, then vertex conflicts against the remaining moves
+            elif vertex.any():
+                conflict = vertex & _vertex_losers(claimed, target[~moving], vertex, size)
             else:
-                # a cell claimed by movers only goes to the lowest-index one of them; movers into a held cell stay
-                held = np.bincount(target[~moving], minlength=size)[claimed] > 0
-                _, first = np.unique(claimed, return_index=True)  # movers are sorted, so the first is the lowest index
-                loser = np.ones(len(movers), dtype=bool)
-                loser[first] = False
-                conflict = vertex & (held | loser)
+                conflict = vertex
             if not conflict.any():
                 break
             cancelled = movers[conflict]
