@@ -58,7 +58,11 @@ def test_greedy_rollouts_act_by_the_argmax_on_their_instances_only() -> None:
         np.testing.assert_array_equal(actions[mask], greedy[mask])
     model.learn(60)
     assert model._n_updates > 0
-    assert small_model()._greedy_rows() is False
+    assert small_model(greedy_rollouts=0.0)._greedy_rows() is False
+    assert small_model()._greedy_rows() is False  # the default 0.25 of 2 instances rounds to none
+    default = SACHA("AttnPolicy", small_venv(instances=8, agents=2), policy_kwargs={"features_extractor_kwargs": SMALL})
+    default._setup_learn(30)
+    assert default._greedy_rows().tolist() == [True] * 4 + [False] * 12  # 8 instances: the first 2 act greedily
     with pytest.raises(ValueError, match="greedy_rollouts"):
         small_model(greedy_rollouts=1.5)
 

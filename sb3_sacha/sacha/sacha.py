@@ -106,7 +106,9 @@ class SACHA(OffPolicyAlgorithm):
         ``"expected"`` (discrete SAC's exact expectation, the reverse KL) or ``"counterfactual"`` (Eq. 5 with Eq. 6).
     :param target_update_interval: gradient steps between Polyak updates of the target critic.
     :param greedy_rollouts: fraction of the instances whose agents act by the argmax during rollouts (the others
-        sample), so that the replay holds the states where the deterministic policy stalls (docs/algorithm.md).
+        sample), so that the replay holds the states where the deterministic policy stalls; 0.25 by default, measured
+        against 0 (docs/algorithm.md). The first ``round(greedy_rollouts * instances)`` instances act greedily, so
+        nobody does with fewer than 3 instances at 0.25.
     :param actor_neighbor_actions: the neighbours' actions a_N(i) in the critic values the actor is trained on:
         ``"replay"`` (those stored with the experience) or ``"policy"`` (drawn from the current policy).
     :param n_steps: length of the TD returns: 1 is Eq. 3 as written; ``n > 1`` sums the rewards of up to n steps of
@@ -137,7 +139,7 @@ class SACHA(OffPolicyAlgorithm):
         actor_loss: str = "forward_kl",
         target_update_interval: int = 1,
         n_steps: int = 1,
-        greedy_rollouts: float = 0.0,
+        greedy_rollouts: float = 0.25,
         actor_neighbor_actions: str = "replay",
         replay_buffer_kwargs: dict[str, Any] | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -239,7 +241,7 @@ class SACHA(OffPolicyAlgorithm):
             return False
         instance = np.asarray(self.env.agent_instance)  # type: ignore[union-attr]
         greedy = int(round(self.greedy_rollouts * (int(instance.max()) + 1)))
-        return instance < greedy
+        return instance < greedy if greedy else False
 
     def _memory(self) -> np.ndarray:
         if self._last_hidden is None or self._last_hidden.shape != (self.n_envs, self.policy.hidden_size):
