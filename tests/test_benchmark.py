@@ -12,7 +12,7 @@ from sb3_sacha import SACHA, AgentVecEnv
 from sb3_sacha.benchmark import main
 from sb3_sacha.envs import POMAPFEnv, load_map, load_scen, make_pomapf
 from sb3_sacha.envs.config import ACTION_DELTAS
-from sb3_sacha.evaluation import aggregate, format_table, judge_paths, read_solution, validate_paths
+from sb3_sacha.evaluation import aggregate, format_table, judge_paths, read_solution, runner, validate_paths
 from sb3_sacha.evaluation.policies import ActiveRowsModel
 
 MAP = "random-32-32-10"
@@ -146,6 +146,25 @@ def test_sacha_model_zip_runs_through_the_benchmark(tmp_path, maps_dir, scen_dir
     for row in rows:
         assert row["violations"] == 0 and row["judge_mismatches"] == 0
         assert judged[row["map"], row["n_agents"]]["avg_step"] == pytest.approx(row["avg_step"])
+
+
+@pytest.mark.parametrize("rule", ["lowest_index", "cancel_all"])
+def test_vertex_conflict_rule_reaches_the_benchmark_environments(tmp_path, maps_dir, scen_dir, capsys, monkeypatch,
+                                                                 rule) -> None:
+    built: list[str] = []
+
+    def recording_env(*args, **kwargs) -> POMAPFEnv:
+        env = POMAPFEnv(*args, **kwargs)
+        built.append(env.vertex_conflicts)
+        return env
+
+    monkeypatch.setattr(runner, "POMAPFEnv", recording_env)
+    out = tmp_path / "out.json"
+    code, _, err = run(["--policy", "greedy", "--maps", MAP, "--agents", "4", "--scen-files", "2", "--max-steps", "8",
+                        "--vertex-conflicts", rule, "--out", str(out)], maps_dir, scen_dir, capsys)
+    assert code == 0, err
+    assert built == [rule, rule]  # one environment per scenario file
+    assert json.loads(out.read_text())["config"]["vertex_conflicts"] == rule
 
 
 def test_workers_split_settings_and_give_the_same_results(tmp_path, maps_dir, scen_dir, capsys) -> None:

@@ -5,10 +5,13 @@
 #   curriculum from 2 agents on 10 x 10 maps until maps exceed 100 x 100 or agents
 #   exceed 72 (max_map_size, max_agents), obstacle densities from the triangular distribution on [0, 0.5] with mode
 #   0.33 (density: null), 256 steps per episode (the paper's test limit on random maps).
+# From the authors' environment (the paper is silent): vertex_conflicts lowest_index, the lowest-index of several
+#   agents moving into one free cell enters (docs/environment.md).
 # Not in the paper, chosen and tested here on 2 CPU cores:
 #   * POMAPF-v0: the reference task of benchmarks/learning.py (8 instances of 4 agents, 8 x 8 maps, density 0.15,
-#     64 steps), 0.69 / 0.95 deterministic / stochastic success on 500 unseen instances after 300k agent-steps
-#     (docs/benchmarks.md), with the library defaults for the SAC settings (TD discount 0.95, forward-KL actor loss,
+#     64 steps), 0.82 / 0.96 deterministic / stochastic success on 500 unseen instances after 300k agent-steps
+#     (docs/benchmarks.md, session 4), with the library defaults for the SAC settings (TD discount 0.95, forward-KL
+#     actor loss, a quarter of the instances acting greedily in rollouts (greedy_rollouts 0.25),
 #     learning rate 3e-4 -> 3e-5, batch 256 agent rows, buffer 1M, temperature auto_0.05 towards an annealed target
 #     entropy) and the "cpu" network preset ("paper" gives the authors' widths,
 #     slow on a CPU).
@@ -25,6 +28,7 @@ POMAPF-v0:
     map_size: 8
     density: 0.15
     max_episode_steps: 64
+    vertex_conflicts: lowest_index
 
 POMAPF-Curriculum-v0:
   n_timesteps: !!float 2e7
@@ -40,6 +44,7 @@ POMAPF-Curriculum-v0:
     num_neighbors: 3
     hurl_lambda: 0.1
     gamma: 0.99
+    vertex_conflicts: lowest_index
   callback:
     - sb3_sacha.common.curriculum.CurriculumCallback:
         threshold: 0.9

@@ -60,13 +60,12 @@ def make_instance(grid: np.ndarray, starts: np.ndarray, goals: np.ndarray, valid
     return Instance(grid, starts, goals, shortest_path_distances(grid, goals))
 
 
-def _vertex_losers(claimed: np.ndarray, kept: np.ndarray, vertex: np.ndarray, size: int) -> np.ndarray:
+def _vertex_losers(claimed: np.ndarray, held: np.ndarray, vertex: np.ndarray) -> np.ndarray:
     """(m,) movers that lose a vertex conflict under ``"lowest_index"``; ``claimed`` are the movers' cells in index order.
 
-    A cell that an agent keeps (``kept``: cells of the agents that stay) is lost by every mover; a cell claimed by
-    movers only goes to the lowest-index one of them.
+    A cell that an agent keeps (``held``: it stands there and does not move) is lost by every mover; a cell claimed
+    by movers only goes to the lowest-index one of them.
     """
-    held = np.bincount(kept, minlength=size)[claimed] > 0
     contested = np.flatnonzero(vertex & ~held)
     loser = held.copy()
     if contested.size:
@@ -278,18 +277,24 @@ class GridBatch:
             claimed = target[movers]
             # edge conflicts: the agent in the target cell moves into the mover's cell
             other = occupant[claimed]
-            swap = other >= 0
-            swap[swap] = target[other[swap]] == current[movers[swap]]
+            occupied = other >= 0
+            swap = occupied.copy()
+            swap[occupied] = target[other[occupied]] == current[movers[occupied]]
             # vertex conflicts: a mover's target cell is the target of another agent (movers and stayers alike)
             vertex = np.bincount(target, minlength=size)[claimed] > 1
             if self.vertex_conflicts == "cancel_all":
                 conflict = swap | vertex
-            elif swap.any():
-                conflict = swap  # the authors' order: swaps first, then vertex conflicts against the remaining moves
-            elif vertex.any():
-                conflict = vertex & _vertex_losers(claimed, target[~moving], vertex, size)
             else:
-                conflict = vertex
+                # lowest index: a cell whose agent stays, or is in a swap (so it will stay), is lost by every mover
+                # into it (the authors' order, swaps before vertex conflicts, gives the same result); a cell claimed
+                # by movers only goes to the lowest-index one of them
+                conflict = swap
+                if vertex.any():
+                    swapping = np.zeros(moving.shape, dtype=bool)
+                    swapping[movers[swap]] = True
+                    held = occupied.copy()
+                    held[occupied] = ~moving[other[occupied]] | swapping[other[occupied]]
+                    conflict = conflict | (vertex & _vertex_losers(claimed, held, vertex))
             if not conflict.any():
                 break
             cancelled = movers[conflict]
