@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from sb3_sacha.envs.config import DEFAULT_VERTEX_CONFLICTS, VERTEX_CONFLICT_RULES
+from sb3_sacha.envs.config import DEFAULT_VERTEX_CONFLICTS, HEURISTIC_NORMS, VERTEX_CONFLICT_RULES
 from sb3_sacha.envs.maps import MAPS_PATH_ENV, SCEN_PATH_ENV, find_scen_files, read_scen, search_dirs
 from sb3_sacha.evaluation.atomic import atomic_dir, atomic_file
 from sb3_sacha.evaluation.paper import PAPER_AGENTS, PAPER_MAPS, paper_max_steps
@@ -82,7 +82,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--fov-size", type=_positive_int, default=9, help="field of view L, must match the model (default: 9)")
     parser.add_argument("--num-neighbors", type=_positive_int, default=3,
                         help="observation slots K, must match the model (default: 3)")
-    parser.add_argument("--heuristic-norm", choices=("relative", "global"), default="relative",
+    parser.add_argument("--heuristic-norm", choices=HEURISTIC_NORMS, default="relative",
                         help="heuristic channel normalisation of the model's training (default: relative)")
     parser.add_argument("--vertex-conflicts", choices=VERTEX_CONFLICT_RULES, default=DEFAULT_VERTEX_CONFLICTS,
                         help="who enters a cell several agents move into (docs/environment.md; default: %(default)s)")

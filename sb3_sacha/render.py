@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_sacha.envs.config import DEFAULT_VERTEX_CONFLICTS, VERTEX_CONFLICT_RULES
+from sb3_sacha.envs.config import DEFAULT_VERTEX_CONFLICTS, HEURISTIC_NORMS, VERTEX_CONFLICT_RULES
 from sb3_sacha.envs.maps import load_map, read_scen
 from sb3_sacha.envs.pomapf import POMAPFEnv
 from sb3_sacha.envs.rendering import BACKGROUND, FOV_BACKGROUND, OBSTACLE, agent_colors, goal_colors, render_rgb
@@ -196,7 +196,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--stochastic", dest="deterministic", action="store_false", help="sample the actions")
     parser.add_argument("--fov-size", type=int, default=9, help="field of view L, must match the model (default: 9)")
     parser.add_argument("--num-neighbors", type=int, default=3, help="observation slots K, must match the model (default: 3)")
-    parser.add_argument("--heuristic-norm", choices=("relative", "global"), default="relative",
+    parser.add_argument("--heuristic-norm", choices=HEURISTIC_NORMS, default="relative",
                         help="heuristic channel normalisation of the model's training (default: relative)")
     parser.add_argument("--vertex-conflicts", choices=VERTEX_CONFLICT_RULES, default=DEFAULT_VERTEX_CONFLICTS,
                         help="who enters a cell several agents move into (docs/environment.md; default: %(default)s)")

@@ -253,7 +253,7 @@ class GridBatch:
         A move is cancelled (the agent stays and counts as collided) when it would leave the map or enter an
         obstacle, swap cells with another agent, or end in a cell that another agent also ends in: always when that
         agent stays, and, when only movers claim the cell, for all of them (``"cancel_all"``) or all but the lowest
-        index (``"lowest_index"``, which resolves swaps before vertex conflicts, as the authors' code does).
+        index (``"lowest_index"``: the result of the authors' order, swaps first and then vertex conflicts).
         Cancellations are repeated until none is left, so blocked agents block the ones behind them.
         """
         actions = np.asarray(actions)
