@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import sys
 import time
 from collections.abc import Sequence
@@ -57,8 +56,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sb3-sacha benchmark", description=__doc__.splitlines()[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--policy", help="a SACHA / SACHA(C) model zip, or a baseline name (greedy, pibt)")
-    parser.add_argument("--maps-dir", type=Path, help=f"folder of the .map files (default: ${MAPS_PATH_ENV}, then cwd)")
-    parser.add_argument("--scen-dir", type=Path, help=f"folder of the .scen files (default: ${SCEN_PATH_ENV}, then cwd)")
+    parser.add_argument("--maps-dir", type=Path,
+                        help=f"folder of the .map files (default: ${MAPS_PATH_ENV}, then cwd, then the shipped maps)")
+    parser.add_argument("--scen-dir", type=Path, help=f"folder of the .scen files (default: ${SCEN_PATH_ENV}, then cwd, "
+                        "then the shipped dev scenarios when those hold none of the map)")
     parser.add_argument("--maps", type=_name_list, default=list(PAPER_MAPS),
                         help=f"comma-separated map names (default: {','.join(PAPER_MAPS)})")
     parser.add_argument("--agents", type=_int_list, default=list(PAPER_AGENTS),
@@ -108,11 +109,9 @@ def _find_map(name: str, maps_dir: Path | None) -> Path:
 def _find_scens(name: str, scen_dir: Path | None, count: int, n_agents: int, label: str | None) -> tuple[Path, ...]:
     if scen_dir is not None and not scen_dir.is_dir():
         raise BadInput(f"scenario folder {scen_dir} not found")
-    found = find_scen_files(name, scen_dir)
+    found = find_scen_files(name, scen_dir, label)
     pattern = f"{name}-*.scen" if label is None else f"{name}-{label}-*.scen"
-    if label is not None:
-        found = [path for path in found if re.fullmatch(rf"{re.escape(name)}-{re.escape(label)}-\d+\.scen", path.name)]
-    where = str(scen_dir) if scen_dir is not None else f"${SCEN_PATH_ENV} and the cwd"
+    where = str(scen_dir) if scen_dir is not None else f"${SCEN_PATH_ENV}, the cwd and the shipped scenarios"
     if len(found) < count:
         raise BadInput(f"map {name!r}: {len(found)} scenario file(s) {pattern} in {where}, --scen-files asks for {count}")
     chosen = tuple(found[:count])
@@ -223,6 +222,8 @@ def _run(args: argparse.Namespace) -> int:
         "max_steps": {name: args.max_steps or paper_max_steps(name) for name in args.maps},
         "seed": args.seed, "deterministic": args.deterministic, "workers": args.workers,
         "maps_dir": str(args.maps_dir) if args.maps_dir else None, "scen_dir": str(args.scen_dir) if args.scen_dir else None,
+        "data_dirs": {"maps": sorted({str(s.map_path.resolve().parent) for s in settings}),
+                      "scen": sorted({str(p.resolve().parent) for s in settings for p in s.scen_paths})},
         "fov_size": args.fov_size, "num_neighbors": args.num_neighbors, "heuristic_norm": args.heuristic_norm,
         "vertex_conflicts": args.vertex_conflicts, "wall_s": time.perf_counter() - began, "version": _version(),
     }

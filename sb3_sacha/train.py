@@ -5,7 +5,8 @@
     python -m sb3_sacha.train --algo sacha -i logs/sacha/POMAPF-v0_1/rl_model_50000_steps.zip -n 250000
     python -m sb3_sacha.train --algo sacha -optimize --n-trials 20 --sampler tpe --pruner median -n 50000
 
-Defaults: ``--algo sacha``, ``--env POMAPF-v0``, ``-conf zoo_configs/<algo>.yml``. The run lands in rl-zoo's layout
+Defaults: ``--algo sacha``, ``--env POMAPF-v0``, ``-conf`` the shipped ``<algo>.yml`` (``sb3_sacha/data/zoo_configs``,
+the same files as ``zoo_configs/``). The run lands in rl-zoo's layout
 (``<folder>/<algo>/<ENV>_<id>/<ENV>.zip``, ``<ENV>/config.yml``, ``rl_model_<steps>_steps.zip``). See docs/training.md.
 """
 

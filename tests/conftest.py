@@ -1,4 +1,8 @@
-"""Shared pytest fixtures: where the MovingAI benchmark data (../shared) lives."""
+"""Shared pytest fixtures: where the MovingAI maps and scenarios live.
+
+By default the data shipped inside the package (``sb3_sacha/data/maps``, ``sb3_sacha/data/scen``), so a fresh
+clone needs nothing beside it; ``$SB3_SACHA_MAPS`` / ``$SB3_SACHA_SCENS`` (their first folder) override that.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +11,15 @@ from pathlib import Path
 
 import pytest
 
+from sb3_sacha.envs.maps import MAPS_PATH_ENV, SCEN_PATH_ENV, SHIPPED_MAPS_DIR, SHIPPED_SCEN_DIR
+
 REPO_ROOT = Path(__file__).resolve().parent.parent
+
+
+def _env_dir(env_var: str, default: Path) -> Path:
+    """The first folder listed in ``env_var``, else ``default``."""
+    listed = [entry for entry in os.environ.get(env_var, "").split(os.pathsep) if entry]
+    return Path(listed[0]).resolve() if listed else default
 
 
 def _shared_dir() -> Path:
@@ -15,57 +27,30 @@ def _shared_dir() -> Path:
     return Path(env).resolve() if env else (REPO_ROOT.parent / "shared").resolve()
 
 
-def _maps_dir() -> Path:
-    env = os.environ.get("SB3_SACHA_MAPS")
-    return Path(env).resolve() if env else _shared_dir() / "maps"
-
-
-def _scen_dir() -> Path:
-    env = os.environ.get("SB3_SACHA_SCENS")
-    return Path(env).resolve() if env else _shared_dir() / "scen"
-
-
-@pytest.fixture(scope="session", autouse=True)
-def _sb3_sacha_data_env():
-    """Point SB3_SACHA_MAPS / SB3_SACHA_SCENS at the shared data unless the caller already set them."""
-    os.environ.setdefault("SB3_SACHA_MAPS", str(_shared_dir() / "maps"))
-    os.environ.setdefault("SB3_SACHA_SCENS", str(_shared_dir() / "scen"))
-    yield
-
-
 @pytest.fixture(scope="session")
 def shared_dir() -> Path:
-    """The shared data folder: $SB3_SACHA_SHARED, else ``<repo>/../shared``."""
+    """The optional reference data folder ($SB3_SACHA_SHARED, else ``<repo>/../shared``); skips the test without it."""
     path = _shared_dir()
     if not path.is_dir():
-        pytest.fail(
-            f"shared data missing: expected {path} (set SB3_SACHA_SHARED, or place the MovingAI data in ../shared)",
-            pytrace=False,
-        )
+        pytest.skip(f"reference data not found at {path} (optional: set SB3_SACHA_SHARED)")
     return path
 
 
 @pytest.fixture(scope="session")
 def maps_dir() -> Path:
-    """Folder of MovingAI ``.map`` files: $SB3_SACHA_MAPS, else ``<shared>/maps``."""
-    path = _maps_dir()
+    """Folder of MovingAI ``.map`` files: $SB3_SACHA_MAPS, else the shipped ``sb3_sacha/data/maps``."""
+    path = _env_dir(MAPS_PATH_ENV, SHIPPED_MAPS_DIR)
     if not path.is_dir() or not any(path.glob("*.map")):
-        pytest.fail(
-            f"MovingAI maps missing: expected .map files in {path} "
-            "(download them from https://movingai.com/benchmarks/mapf.html and set SB3_SACHA_MAPS)",
-            pytrace=False,
-        )
+        pytest.fail(f"MovingAI maps missing: expected .map files in {path} (unset {MAPS_PATH_ENV} to use the shipped maps)",
+                    pytrace=False)
     return path
 
 
 @pytest.fixture(scope="session")
 def scen_dir() -> Path:
-    """Folder of MovingAI ``.scen`` files: $SB3_SACHA_SCENS, else ``<shared>/scen``."""
-    path = _scen_dir()
+    """Folder of MovingAI ``.scen`` files: $SB3_SACHA_SCENS, else the shipped ``sb3_sacha/data/scen``."""
+    path = _env_dir(SCEN_PATH_ENV, SHIPPED_SCEN_DIR)
     if not path.is_dir() or not any(path.glob("*.scen")):
-        pytest.fail(
-            f"MovingAI scenarios missing: expected .scen files in {path} "
-            "(download them from https://movingai.com/benchmarks/mapf.html and set SB3_SACHA_SCENS)",
-            pytrace=False,
-        )
+        pytest.fail(f"MovingAI scenarios missing: expected .scen files in {path} "
+                    f"(unset {SCEN_PATH_ENV} to use the shipped scenarios)", pytrace=False)
     return path

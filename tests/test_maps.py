@@ -15,19 +15,22 @@ from sb3_sacha.envs.instances import validate_instance
 from sb3_sacha.envs.maps import (
     MAPS_PATH_ENV,
     SCEN_PATH_ENV,
+    SHIPPED_MAPS_DIR,
+    SHIPPED_SCEN_DIR,
     ScenarioFile,
     check_scen_matches_map,
     find_scen_files,
     load_map,
     load_scen,
     parse_map,
+    parse_scen,
     random_grid,
     read_scen,
     sample_density,
     save_map,
 )
 
-#: name -> ((rows, cols), free cells), from shared/README.md.
+#: name -> ((rows, cols), free cells), from the shared data's README (sb3_sacha/data/maps/README.md).
 SHARED_MAPS = {
     "random-32-32-10": ((32, 32), 922),
     "random-64-64-10": ((64, 64), 3687),
@@ -177,28 +180,45 @@ def test_save_map_rejects_non_grids(tmp_path: Path) -> None:
 
 
 # ------------------------------------------------------------------------------------------------------- scenarios
+def scen_columns(path: Path) -> np.ndarray:
+    """The integer columns (start_x, start_y, goal_x, goal_y, optimal_length) of a .scen file, read as plain text."""
+    lines = path.read_text().splitlines()[1:]
+    return np.array([[round(float(field)) for field in line.split("\t")[4:9]] for line in lines if line.strip()])
+
+
 def test_read_scen_swaps_x_and_y(scen_dir: Path) -> None:
-    # First lines of den312d-dev-1.scen: "0 den312d.map 65 81 29 60 16 63 18" and "0 ... 42 13 53 11 13".
-    scen = read_scen(scen_dir / "den312d-dev-1.scen")
+    path = scen_dir / "den312d-dev-1.scen"
+    columns = scen_columns(path)  # x is the column, y the row
+    scen = read_scen(path)
     assert isinstance(scen, ScenarioFile)
     assert (scen.map_name, scen.width, scen.height, scen.n_agents) == ("den312d", 65, 81, 64)
-    np.testing.assert_array_equal(scen.starts[:2], [[60, 29], [13, 42]])
-    np.testing.assert_array_equal(scen.goals[:2], [[63, 16], [11, 53]])
-    np.testing.assert_array_equal(scen.optimal_lengths[:2], [18, 13])
+    np.testing.assert_array_equal(scen.starts, columns[:, [1, 0]])
+    np.testing.assert_array_equal(scen.goals, columns[:, [3, 2]])
+    np.testing.assert_array_equal(scen.optimal_lengths, columns[:, 4])
     with pytest.raises(ValueError):
         scen.starts[0, 0] = 0  # read-only
 
 
+def test_read_scen_of_known_text() -> None:
+    text = "version 1\n0\tden312d.map\t65\t81\t29\t60\t16\t63\t18\n0\tden312d.map\t65\t81\t42\t13\t53\t11\t13\n"
+    scen = parse_scen(text)
+    np.testing.assert_array_equal(scen.starts, [[60, 29], [13, 42]])
+    np.testing.assert_array_equal(scen.goals, [[63, 16], [11, 53]])
+    np.testing.assert_array_equal(scen.optimal_lengths, [18, 13])
+
+
 def test_load_scen_first_n_agents(scen_dir: Path) -> None:
-    starts, goals = load_scen(scen_dir / "den312d-dev-1.scen", n_agents=8)
+    path = scen_dir / "den312d-dev-1.scen"
+    first = scen_columns(path)[0, [1, 0]]
+    starts, goals = load_scen(path, n_agents=8)
     assert starts.shape == goals.shape == (8, 2)
     assert starts.dtype == goals.dtype == np.int64
-    np.testing.assert_array_equal(starts[:2], [[60, 29], [13, 42]])
-    all_starts, all_goals = load_scen(scen_dir / "den312d-dev-1.scen")
+    np.testing.assert_array_equal(starts[0], first)
+    all_starts, all_goals = load_scen(path)
     assert len(all_starts) == len(all_goals) == 64
     np.testing.assert_array_equal(all_starts[:8], starts)
     starts[0] = -1  # a writable copy, not a view of anything shared
-    np.testing.assert_array_equal(load_scen(scen_dir / "den312d-dev-1.scen", 1)[0], [[60, 29]])
+    np.testing.assert_array_equal(load_scen(path, 1)[0], [first])
 
 
 def test_load_scen_by_bare_name(scen_env: Path) -> None:
@@ -284,6 +304,61 @@ def test_find_scen_files_orders_numerically_and_ignores_other_maps(tmp_path: Pat
 
 def test_find_scen_files_defaults_to_env_dirs(scen_env: Path) -> None:
     assert find_scen_files("den312d") == find_scen_files("den312d", scen_env)
+
+
+def test_find_scen_files_label_keeps_only_that_label(tmp_path: Path) -> None:
+    for name in ["m-dev-2.scen", "m-dev-10.scen", "m-even-1.scen", "m-3.scen", "m-dev-x.scen"]:
+        (tmp_path / name).write_text("version 1\n")
+    assert [p.name for p in find_scen_files("m", tmp_path, label="dev")] == ["m-dev-2.scen", "m-dev-10.scen"]
+    assert find_scen_files("m", tmp_path, label="odd") == []
+
+
+# ---------------------------------------------------------------------------------------------- shipped data lookup
+@pytest.fixture
+def no_user_data(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> Path:
+    """No $SB3_SACHA_MAPS / $SB3_SACHA_SCENS, and an empty cwd: only the shipped data is left."""
+    monkeypatch.delenv(MAPS_PATH_ENV, raising=False)
+    monkeypatch.delenv(SCEN_PATH_ENV, raising=False)
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
+
+
+@pytest.mark.parametrize("name", sorted(SHARED_MAPS))
+def test_every_map_is_shipped_and_found_by_bare_name(name: str, no_user_data: Path) -> None:
+    shape, free = SHARED_MAPS[name]
+    grid = load_map(name)
+    assert grid.shape == shape and int((~grid).sum()) == free
+    np.testing.assert_array_equal(grid, load_map(SHIPPED_MAPS_DIR / f"{name}.map"))
+    files = find_scen_files(name)
+    assert [p.name for p in files] == [f"{name}-dev-{k}.scen" for k in range(1, 26)]
+    assert {p.parent for p in files} == {SHIPPED_SCEN_DIR}
+    assert read_scen(f"{name}-dev-3").n_agents == 64
+
+
+def test_env_var_and_cwd_come_before_the_shipped_data(monkeypatch: pytest.MonkeyPatch, no_user_data: Path) -> None:
+    mine, other = no_user_data / "mine", no_user_data / "other"
+    mine.mkdir()
+    other.mkdir()
+    save_map(mine / "den312d.map", np.array([[False, False]]))
+    save_map(other / "den312d.map", np.array([[True, False]]))
+    (mine / "den312d-dev-1.scen").write_text("version 1\n0\tden312d.map\t2\t1\t0\t0\t1\t0\t1\n")
+    assert load_map("den312d").shape == (81, 65)  # nothing of the user's: the shipped map
+    monkeypatch.chdir(other)
+    np.testing.assert_array_equal(load_map("den312d"), [[True, False]])  # the cwd before the shipped map
+    monkeypatch.setenv(MAPS_PATH_ENV, str(mine))
+    monkeypatch.setenv(SCEN_PATH_ENV, str(mine))
+    np.testing.assert_array_equal(load_map("den312d"), [[False, False]])  # the env var before the cwd
+    assert read_scen("den312d-dev-1").width == 2
+    # the user's folders hold a file of den312d: the shipped ones are not mixed in
+    assert find_scen_files("den312d") == [mine / "den312d-dev-1.scen"]
+    assert len(find_scen_files("random-32-32-10")) == 25  # none of that map there: the shipped ones
+
+
+def test_unknown_name_lists_the_shipped_folder_too(no_user_data: Path) -> None:
+    with pytest.raises(FileNotFoundError) as info:
+        load_map("no-such-map")
+    assert str(SHIPPED_MAPS_DIR / "no-such-map.map") in str(info.value)
+    assert str(no_user_data / "no-such-map.map") in str(info.value)
 
 
 def test_check_scen_matches_map(scen_dir: Path) -> None:

@@ -17,6 +17,7 @@ from sb3_sacha.envs.registration import (
     register_envs,
 )
 from sb3_sacha.envs.samplers import RandomGridSampler
+from sb3_sacha.envs.scenarios import generate_scenarios, save_scen
 from sb3_sacha.envs.vec_env import AgentVecEnv
 
 __all__ = [
@@ -33,6 +34,7 @@ __all__ = [
     "RandomGridSampler",
     "RewardConfig",
     "connected_components",
+    "generate_scenarios",
     "load_map",
     "load_scen",
     "make_instance",
@@ -45,6 +47,7 @@ __all__ = [
     "sample_density",
     "sample_instance",
     "save_map",
+    "save_scen",
     "shortest_path_distances",
     "validate_instance",
 ]

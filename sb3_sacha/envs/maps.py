@@ -2,6 +2,10 @@
 
 The maps and scenarios come from the MovingAI MAPF benchmark (https://movingai.com/benchmarks/mapf). Grids are
 boolean arrays of shape (rows, cols) with True marking an obstacle; cells are (row, col) pairs.
+
+Bare names are looked up in the folders of ``$SB3_SACHA_MAPS`` / ``$SB3_SACHA_SCENS``, then the current folder, then
+the data shipped inside the package (:data:`SHIPPED_MAPS_DIR`: the six maps of the paper's protocol and its harder
+variants; :data:`SHIPPED_SCEN_DIR`: a development set made by :mod:`sb3_sacha.envs.scenarios`).
 """
 
 from __future__ import annotations
@@ -16,6 +20,11 @@ import numpy as np
 MAPS_PATH_ENV = "SB3_SACHA_MAPS"
 SCEN_PATH_ENV = "SB3_SACHA_SCENS"
 BENCHMARK_URL = "https://movingai.com/benchmarks/mapf"
+#: package data: the MovingAI maps and the development scenarios shipped with sb3-sacha (the last lookup places)
+DATA_DIR = Path(__file__).resolve().parent.parent / "data"
+SHIPPED_MAPS_DIR = DATA_DIR / "maps"
+SHIPPED_SCEN_DIR = DATA_DIR / "scen"
+_SHIPPED_DIRS = {MAPS_PATH_ENV: SHIPPED_MAPS_DIR, SCEN_PATH_ENV: SHIPPED_SCEN_DIR}
 
 FREE_CHARS = frozenset(".G")
 OBSTACLE_CHARS = frozenset("@OTSW")
@@ -29,12 +38,15 @@ __all__ = [
     "BENCHMARK_URL",
     "MAPS_PATH_ENV",
     "SCEN_PATH_ENV",
+    "SHIPPED_MAPS_DIR",
+    "SHIPPED_SCEN_DIR",
     "ScenarioFile",
     "check_scen_matches_map",
     "find_scen_files",
     "load_map",
     "load_scen",
     "parse_map",
+    "parse_scen",
     "random_grid",
     "read_scen",
     "sample_density",
@@ -43,14 +55,26 @@ __all__ = [
 
 
 # ----------------------------------------------------------------------------------------------------------- lookup
-def search_dirs(env_var: str) -> list[Path]:
+def user_dirs(env_var: str) -> list[Path]:
     """Directories listed (os.pathsep-separated) in ``env_var``, followed by the current directory."""
     listed = [Path(entry) for entry in os.environ.get(env_var, "").split(os.pathsep) if entry]
     return [*listed, Path.cwd()]
 
 
+def shipped_dir(env_var: str) -> Path | None:
+    """The package's own data folder for ``env_var`` (maps or scenarios), None for other variables."""
+    return _SHIPPED_DIRS.get(env_var)
+
+
+def search_dirs(env_var: str) -> list[Path]:
+    """Lookup order for bare names: the dirs of ``env_var``, the current directory, then the shipped data folder."""
+    shipped = shipped_dir(env_var)
+    return [*user_dirs(env_var), *([shipped] if shipped is not None else [])]
+
+
 def resolve_data_file(path_or_name: PathLike, suffix: str, env_var: str) -> Path:
-    """Resolve an existing path, or a bare name (``suffix`` optional) through the dirs of ``env_var`` and the cwd."""
+    """Resolve an existing path, or a bare name (``suffix`` optional) through :func:`search_dirs` (``env_var``, cwd,
+    the shipped folder)."""
     given = Path(path_or_name)
     if given.is_file():
         return given
@@ -122,7 +146,7 @@ def parse_map(text: str, source: str = "<string>") -> np.ndarray:
 
 
 def load_map(path_or_name: PathLike) -> np.ndarray:
-    """Load a ``.map`` file given by path or by bare name (e.g. ``"den312d"``) searched in ``$SB3_SACHA_MAPS``."""
+    """Load a ``.map`` file given by path or by bare name (e.g. ``"den312d"``): ``$SB3_SACHA_MAPS``, cwd, shipped maps."""
     path = resolve_data_file(path_or_name, ".map", MAPS_PATH_ENV)
     return parse_map(path.read_text(), source=str(path))
 
@@ -208,7 +232,7 @@ def parse_scen(text: str, source: str = "<string>") -> ScenarioFile:
 
 
 def read_scen(path: PathLike) -> ScenarioFile:
-    """Read a ``.scen`` file given by path or by bare name searched in ``$SB3_SACHA_SCENS``."""
+    """Read a ``.scen`` file given by path or by bare name: ``$SB3_SACHA_SCENS``, cwd, shipped scenarios."""
     path = resolve_data_file(path, ".scen", SCEN_PATH_ENV)
     return parse_scen(path.read_text(), source=str(path))
 
@@ -223,18 +247,26 @@ def load_scen(path: PathLike, n_agents: int | None = None) -> tuple[np.ndarray, 
     return scen.starts[:n_agents].copy(), scen.goals[:n_agents].copy()
 
 
-def find_scen_files(map_name: str, scen_dir: PathLike | None = None) -> list[Path]:
-    """``{map_name}-*.scen`` files in ``scen_dir`` (default: ``$SB3_SACHA_SCENS`` dirs and cwd), by trailing integer.
+def find_scen_files(map_name: str, scen_dir: PathLike | None = None, label: str | None = None) -> list[Path]:
+    """``{map_name}-*.scen`` files in ``scen_dir``, by trailing integer.
 
     Only ``{map}-{k}.scen`` and ``{map}-{label}-{k}.scen`` with a non-numeric label match, so that the files of
-    ``random-32-32-10`` are not taken for files of a map called ``random-32-32``.
+    ``random-32-32-10`` are not taken for files of a map called ``random-32-32``; ``label`` keeps only
+    ``{map}-{label}-{k}.scen``. Without ``scen_dir``: the files of the map in the ``$SB3_SACHA_SCENS`` dirs and the
+    cwd, or, when those hold none, the shipped scenarios (never a mix of both).
     """
     stem = _map_stem(map_name)
-    pattern = re.compile(rf"{re.escape(stem)}-(?:[^-\d][^-]*-)?(\d+)\.scen")
-    dirs = [Path(scen_dir)] if scen_dir is not None else search_dirs(SCEN_PATH_ENV)
-    found = {path.resolve(): path for directory in dirs for path in directory.glob(f"{stem}-*.scen")}
-    keyed = [(int(match.group(1)), path.name, path) for path in found.values() if (match := pattern.fullmatch(path.name))]
-    return [path for _, _, path in sorted(keyed, key=lambda item: item[:2])]
+    middle = "(?:[^-\\d][^-]*-)?" if label is None else re.escape(label) + "-"
+    pattern = re.compile(rf"{re.escape(stem)}-{middle}(\d+)\.scen")
+
+    def matching(dirs: list[Path]) -> list[Path]:
+        found = {path.resolve(): path for directory in dirs for path in directory.glob(f"{stem}-*.scen")}
+        keyed = [(int(match.group(1)), path.name, path) for path in found.values() if (match := pattern.fullmatch(path.name))]
+        return [path for _, _, path in sorted(keyed, key=lambda item: item[:2])]
+
+    if scen_dir is not None:
+        return matching([Path(scen_dir)])
+    return matching(user_dirs(SCEN_PATH_ENV)) or matching([SHIPPED_SCEN_DIR])
 
 
 def check_scen_matches_map(scen: ScenarioFile, grid: np.ndarray) -> None:

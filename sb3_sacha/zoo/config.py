@@ -13,8 +13,10 @@ import yaml
 
 from sb3_sacha.sacha import SACHA
 
-#: the configs shipped with the repository (zoo_configs/sacha.yml, zoo_configs/sacha_c.yml)
-CONFIG_DIR = Path(__file__).resolve().parents[2] / "zoo_configs"
+#: the default configs (sacha.yml, sacha_c.yml): the package's own copy, so that they are there after any install,
+#: editable or not. The repository's top-level zoo_configs/ holds the same files for reading and for ``-conf``;
+#: tests/test_package_data.py checks that the two folders are identical.
+CONFIG_DIR = Path(__file__).resolve().parents[1] / "data" / "zoo_configs"
 #: rl-zoo's own keys that SACHA supports
 ZOO_KEYS = frozenset({"n_timesteps", "n_envs", "policy", "env_kwargs", "callback"})
 #: rl-zoo keys that cannot work with an AgentVecEnv, and why
@@ -42,7 +44,7 @@ def sacha_keys() -> frozenset[str]:
 
 
 def default_config(algo: str) -> Path:
-    """``zoo_configs/<algo>.yml``."""
+    """``<algo>.yml`` of the shipped configs (``sb3_sacha/data/zoo_configs``, the same as the top-level ``zoo_configs/``)."""
     return CONFIG_DIR / f"{algo}.yml"
 
 
