@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -9,6 +10,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.wrappers import OrderEnforcing, PassiveEnvChecker, TimeLimit
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn, tile_images
 
 from sb3_sacha.envs.config import N_ACTIONS
@@ -26,6 +28,41 @@ def row_observation_space(num_neighbors: int, fov_size: int, num_rows: int, max_
     per_agent["group"] = spaces.Box(0, num_rows - 1, shape=(1,), dtype=np.int64)
     per_agent["position"] = spaces.Box(0, _INT_HIGH, shape=(2,), dtype=np.int64)
     return spaces.Dict(per_agent)
+
+
+#: wrappers ``gymnasium.make`` adds that change nothing AgentVecEnv needs; a TimeLimit's step limit is taken over
+TRANSPARENT_WRAPPERS: tuple[type[gym.Wrapper], ...] = (TimeLimit, OrderEnforcing, PassiveEnvChecker)
+
+
+def unwrap_pomapf(env: Any, index: int = 0) -> POMAPFEnv:
+    """The :class:`POMAPFEnv` inside ``env`` (itself, or what ``gymnasium.make("POMAPF-v0", ...)`` returns).
+
+    The wrappers ``gymnasium.make`` adds (:data:`TRANSPARENT_WRAPPERS`) are peeled off. A ``TimeLimit``'s
+    ``max_episode_steps`` becomes the environment's own step limit (the smallest, if several), whatever the
+    environment's own was, so the episode truncates where the wrapper would have truncated it and the episode
+    metrics know the limit. Any other wrapper is a TypeError naming it: AgentVecEnv steps the POMAPFEnv directly,
+    so a wrapper's changes to observations, actions or rewards would be silently skipped.
+    """
+    limits: list[int] = []
+    layer = env
+    while isinstance(layer, gym.Wrapper):
+        if not isinstance(layer, TRANSPARENT_WRAPPERS):
+            allowed = ", ".join(wrapper.__name__ for wrapper in TRANSPARENT_WRAPPERS)
+            raise TypeError(
+                f"environment {index} is wrapped in {type(layer).__name__}, which AgentVecEnv cannot honour: it steps the "
+                f"POMAPFEnv inside directly, so the wrapper would be bypassed. Only {allowed} (what gymnasium.make adds) "
+                "may wrap it; wrap the AgentVecEnv in a VecEnvWrapper instead"
+            )
+        if isinstance(layer, TimeLimit):
+            limits.append(int(layer._max_episode_steps))
+        layer = layer.env
+    if not isinstance(layer, POMAPFEnv):
+        raise TypeError(f"environment {index} is a {type(layer).__name__}, AgentVecEnv needs POMAPFEnv instances "
+                        "(or gymnasium.make of a POMAPF id)")
+    if limits and min(limits) != layer.max_episode_steps:
+        layer.rules = dataclasses.replace(layer.rules, max_episode_steps=min(limits))
+        layer.max_episode_steps = layer.rules.max_episode_steps
+    return layer
 
 
 def pad_images(images: Sequence[np.ndarray]) -> list[np.ndarray]:
@@ -53,17 +90,24 @@ class AgentVecEnv(VecEnv):
     Besides the agent's own observation (``fov``, ``neighbors``, ``slot_mask``) every row carries
     ``neighbor_rows`` (row of each slot, -1 if empty), ``group`` (first row of its instance) and ``position``.
 
-    :param env_fns: callables that each build one :class:`POMAPFEnv` (or an object with the same interface).
+    :param env_fns: callables that each build one :class:`POMAPFEnv`, or what ``gymnasium.make`` returns for a
+        POMAPF id: its ``TimeLimit`` sets the step limit (:func:`unwrap_pomapf`); other wrappers are refused. Each
+        callable must build its own environment object.
     """
 
     def __init__(self, env_fns: Sequence[Callable[[], gym.Env]]) -> None:
         if not env_fns:
             raise ValueError("AgentVecEnv needs at least one environment")
-        self.envs = [fn() for fn in env_fns]
+        self._given_envs = [fn() for fn in env_fns]
+        self.envs = [unwrap_pomapf(env, k) for k, env in enumerate(self._given_envs)]
         first = self.envs[0]
+        owner: dict[int, int] = {}
         for k, env in enumerate(self.envs):
-            if not isinstance(env, POMAPFEnv):
-                raise TypeError(f"environment {k} is a {type(env).__name__}, AgentVecEnv needs POMAPFEnv instances")
+            if owner.setdefault(id(env), k) != k:
+                raise ValueError(
+                    f"environments {owner[id(env)]} and {k} are the same {type(env).__name__} object; every instance needs "
+                    "its own: build a new one in each callable, e.g. [lambda: gym.make('POMAPF-v0', ...) for _ in range(n)]"
+                )
             if env.render_mode != first.render_mode:
                 raise ValueError(f"environment {k} has render_mode={env.render_mode!r}, environment 0 {first.render_mode!r}")
             settings = (env.fov_size, env.num_neighbors, env.heuristic_norm, env.vertex_conflicts)
@@ -202,9 +246,10 @@ class AgentVecEnv(VecEnv):
         return [results[id(env)] for env in self._row_envs(indices)]
 
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
+        """Whether each row's environment, as its callable built it (wrappers included), is wrapped in ``wrapper_class``."""
         from stable_baselines3.common import env_util
 
-        return [env_util.is_wrapped(env, wrapper_class) for env in self._row_envs(indices)]
+        return [env_util.is_wrapped(self._given_envs[self._row_env[i]], wrapper_class) for i in self._get_indices(indices)]
 
     # ------------------------------------------------------------------ rendering
     def get_images(self) -> Sequence[np.ndarray | None]:
