@@ -10,12 +10,12 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
-from stable_baselines3.common.callbacks import BaseCallback, ConvertCallback
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.save_util import load_from_pkl
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.common.utils import ConstantSchedule, LinearSchedule, polyak_update
+from stable_baselines3.common.utils import ConstantSchedule, LinearSchedule, configure_logger, polyak_update
 from torch.nn import functional as F
 
 from sb3_sacha.common.buffers import MultiAgentReplayBuffer
@@ -24,6 +24,7 @@ from sb3_sacha.envs.pomapf import POMAPFEnv
 from sb3_sacha.envs.registration import make_pomapf
 from sb3_sacha.envs.vec_env import AgentVecEnv
 from sb3_sacha.sacha import losses
+from sb3_sacha.sacha.imitation import DAggerSettings, Expert, behaviour_clone
 from sb3_sacha.sacha.policies import AttnCommPolicy, AttnPolicy, SACHAPolicy, neighbor_action_onehot
 
 SelfSACHA = TypeVar("SelfSACHA", bound="SACHA")
@@ -53,7 +54,8 @@ def as_agent_vec_env(env: GymEnv | str | None) -> Any:
     """Wrap a MAPF environment (or a registered id) into an :class:`AgentVecEnv`; VecEnvs pass through.
 
     ``"POMAPF-Curriculum-v0"`` gives a :class:`~sb3_sacha.common.curriculum.CurriculumVecEnv` with its defaults
-    (pass a ``CurriculumCallback`` to ``learn`` to promote tasks).
+    (pass a ``CurriculumCallback`` to ``learn`` to promote tasks). A POMAPFEnv may come wrapped as
+    ``gymnasium.make("POMAPF-v0", ...)`` returns it; AgentVecEnv honours its TimeLimit and refuses other wrappers.
     """
     if env is None:
         return None
@@ -63,7 +65,7 @@ def as_agent_vec_env(env: GymEnv | str | None) -> Any:
         if env == CURRICULUM_ENV_ID:
             return CurriculumVecEnv()
         return AgentVecEnv([lambda: make_pomapf(env)])
-    if isinstance(env, POMAPFEnv):
+    if isinstance(getattr(env, "unwrapped", None), POMAPFEnv):  # a POMAPFEnv, or a gymnasium wrapper around one
         return AgentVecEnv([lambda: env])
     return env
 
@@ -86,6 +88,19 @@ def with_episode_metrics(callback: MaybeCallback) -> list[BaseCallback]:
     if not any(has_metrics(item) for item in callbacks):
         callbacks.insert(0, EpisodeMetricsCallback())
     return callbacks
+
+
+class _DumpEvery(BaseCallback):
+    """Dump the logger every ``interval`` calls (the warm start's counterpart of ``log_interval``)."""
+
+    def __init__(self, interval: int) -> None:
+        super().__init__()
+        self.interval = max(int(interval), 1)
+
+    def _on_step(self) -> bool:
+        if self.n_calls % self.interval == 0:
+            self.logger.dump(self.model.pretrain_timesteps)  # type: ignore[attr-defined]
+        return True
 
 
 class SACHA(OffPolicyAlgorithm):
@@ -118,9 +133,12 @@ class SACHA(OffPolicyAlgorithm):
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"AttnPolicy": AttnPolicy, "AttnCommPolicy": AttnCommPolicy}
     policy: SACHAPolicy
-    n_steps: int = 1  # zips saved before these options existed
+    n_steps: int = 1  # class defaults for models saved without these fields
     greedy_rollouts: float = 0.0
     actor_neighbor_actions: str = "replay"
+    pretrain_timesteps: int = 0  # agent-steps of planner warm start (pretrain)
+    pretrain_total: int = 0  # agent-steps over which the warm start's expert share anneals
+    pretrain_settings: dict[str, Any] | None = None
 
     def __init__(
         self,
@@ -341,6 +359,27 @@ class SACHA(OffPolicyAlgorithm):
         logs["critic_loss"].append(critic_loss.item())
         logs["ent_coef"].append(float(alpha.item()))
         logs["entropy"].append(losses.entropy(log_probs.detach()).mean().item())
+
+    # ------------------------------------------------------------------ planner warm start
+    def pretrain(self: SelfSACHA, total_timesteps: int, expert: str | Expert = "pibt", settings: DAggerSettings | None = None,
+                 callback: BaseCallback | None = None, schedule_timesteps: int | None = None, log_interval: int = 50,
+                 tb_log_name: str = "SACHA_pretrain") -> SelfSACHA:
+        """Warm-start the actor by DAgger behaviour cloning of a planner (beyond the paper; docs/training.md).
+
+        :param total_timesteps: agent-steps of the warm start; ``pretrain_timesteps`` counts them across calls.
+        :param expert: ``"pibt"`` (default), ``"greedy"`` or an object with an SB3-style ``predict`` bound to the env.
+        :param settings: a :class:`~sb3_sacha.sacha.imitation.DAggerSettings` (its defaults otherwise).
+        :param callback: an SB3 callback, called once per vector step (e.g. for checkpoints).
+        :param schedule_timesteps: agent-steps over which the expert's share anneals, counted from the first call.
+        :param log_interval: vector steps between two dumps of the ``pretrain/`` logger keys.
+        :param tb_log_name: name of the tensorboard run when ``tensorboard_log`` is set.
+        """
+        if not self._custom_logger:
+            self._logger = configure_logger(self.verbose, self.tensorboard_log, tb_log_name, True)
+        dump = _DumpEvery(log_interval)
+        callbacks = [dump] if callback is None else [callback, dump]
+        behaviour_clone(self, total_timesteps, expert, settings, CallbackList(callbacks), schedule_timesteps)
+        return self
 
     # ------------------------------------------------------------------ SB3 plumbing
     def predict(  # type: ignore[override]

@@ -1,0 +1,124 @@
+"""Crowd-scale training with a planner warm start: DAgger cloning of PIBT, resumable across sittings.
+
+    python benchmarks/warm_start.py --out benchmarks/runs/sacha_warm_start --hours 2.5 --schedule 6000000
+    python benchmarks/warm_start.py --out benchmarks/runs/sacha_warm_start --hours 2.5   # resumes the checkpoint
+
+The training task is a fixed pool of instances (random 32 x 32 and 64 x 64 maps of density 0.1-0.2 and the
+MovingAI warehouse map, 16-64 agents, random starts and goals at every episode; ``TASK_POOL``). Every
+``--checkpoint-minutes`` the model (policy, optimisers, ``pretrain_timesteps``) is saved to ``OUT/checkpoint.zip``
+and one line is appended to ``OUT/progress.csv`` (wall-clock seconds, agent-steps, expert share, loss, accuracy,
+training success rate). Running the command again resumes from the checkpoint and continues the same schedule.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.callbacks import BaseCallback
+
+from sb3_sacha import SACHA, AgentVecEnv
+from sb3_sacha.envs import POMAPFEnv
+from sb3_sacha.envs.samplers import RandomGridSampler
+from sb3_sacha.sacha.imitation import DAggerSettings
+
+#: (map, density or None for a MovingAI map, agents, step limit) of every instance of the training pool
+TASK_POOL: list[tuple[str | int, float | None, int, int]] = [
+    (32, 0.10, 32, 256),
+    (32, 0.20, 48, 256),
+    (32, 0.10, 64, 256),
+    (32, 0.20, 16, 256),
+    (32, 0.15, 40, 256),
+    (64, 0.15, 64, 256),
+    ("warehouse-10-20-10-2-1", None, 32, 512),
+    ("warehouse-10-20-10-2-1", None, 64, 512),
+]
+FIELDS = ("wall_s", "agent_steps", "beta", "loss", "accuracy", "train_success", "episodes")
+
+
+def make_env(seed: int) -> AgentVecEnv:
+    def builder(task: tuple[str | int, float | None, int, int]):
+        source, density, agents, limit = task
+        grid = RandomGridSampler(int(source), density) if density is not None else source
+        return lambda: POMAPFEnv(grid, num_agents=agents, max_episode_steps=limit)
+
+    venv = AgentVecEnv([builder(task) for task in TASK_POOL])
+    venv.seed(seed)
+    return venv
+
+
+class Progress(BaseCallback):
+    """Checkpoint and one CSV line every ``interval_s`` seconds of wall clock; stop at ``deadline``."""
+
+    def __init__(self, out: Path, interval_s: float, deadline: float, wall_offset: float) -> None:
+        super().__init__()
+        self.out, self.interval_s, self.deadline, self.wall_offset = out, interval_s, deadline, wall_offset
+        self.started = time.time()
+        self.last = self.started
+
+    def _on_step(self) -> bool:
+        now = time.time()
+        done = now >= self.deadline
+        if now - self.last >= self.interval_s or done:
+            self.checkpoint(now)
+        return not done
+
+    def checkpoint(self, now: float) -> None:
+        self.last = now
+        history = self.locals["history"]
+        row = {
+            "wall_s": round(self.wall_offset + now - self.started, 1),
+            "agent_steps": self.model.pretrain_timesteps,
+            "beta": round(float(self.locals["beta"]), 4),
+            "loss": round(float(np.mean(history["loss"][-400:])), 4),
+            "accuracy": round(float(np.mean(history["accuracy"][-400:])), 4),
+            "train_success": round(float(np.mean(history["success"][-50:])), 4) if history["success"] else "",
+            "episodes": len(history["success"]),
+        }
+        self.model.wall_clock_s = row["wall_s"]
+        tmp = self.out / "checkpoint.tmp.zip"
+        self.model.save(tmp)
+        os.replace(tmp, self.out / "checkpoint.zip")
+        path = self.out / "progress.csv"
+        new = not path.exists()
+        with path.open("a", newline="") as handle:
+            writer = csv.DictWriter(handle, fieldnames=FIELDS)
+            if new:
+                writer.writeheader()
+            writer.writerow(row)
+        print(" ".join(f"{key}={value}" for key, value in row.items()), flush=True)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--policy", default="AttnPolicy", choices=("AttnPolicy", "AttnCommPolicy"))
+    parser.add_argument("--hours", type=float, default=2.5, help="wall-clock budget of this sitting")
+    parser.add_argument("--schedule", type=int, default=6_000_000, help="agent-steps over which beta anneals 1 -> 0.2")
+    parser.add_argument("--checkpoint-minutes", type=float, default=10.0)
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    th.set_num_threads(args.threads)
+    args.out.mkdir(parents=True, exist_ok=True)
+    checkpoint = args.out / "checkpoint.zip"
+    venv = make_env(args.seed + int(time.time()) % 10_000 if checkpoint.exists() else args.seed)
+    if checkpoint.exists():
+        model = SACHA.load(checkpoint, env=venv)
+        print(f"resuming {checkpoint} at {model.pretrain_timesteps} agent-steps", flush=True)
+    else:
+        model = SACHA(args.policy, venv, seed=args.seed)
+    wall_offset = float(getattr(model, "wall_clock_s", 0.0))
+    deadline = time.time() + args.hours * 3600
+    progress = Progress(args.out, args.checkpoint_minutes * 60, deadline, wall_offset)
+    model.pretrain(10**12, expert="pibt", settings=DAggerSettings(batch_size=720), callback=progress,
+                   schedule_timesteps=args.schedule, log_interval=10**9)
+
+
+if __name__ == "__main__":
+    main()

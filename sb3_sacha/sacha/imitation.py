@@ -1,0 +1,219 @@
+"""Warm start from a planner: DAgger behaviour cloning of SACHA's actor (beyond the paper, see docs/training.md).
+
+The actor is trained by cross-entropy on the expert's action at the states the *learner* visits (DAgger, Ross et
+al., AISTATS 2011): at every vector step the expert (a privileged planner such as PIBT, bound to the training
+environment) labels every agent row; each row then executes the expert's action with probability ``beta`` and
+the learner's own action otherwise, ``beta`` annealed linearly from ``beta_start`` to ``beta_end``. Labels are
+always the expert's. The labelled steps are aggregated in a :class:`~sb3_sacha.common.buffers.MultiAgentReplayBuffer`
+(whole vector steps with the learner's GRU memory), from which ``gradient_steps`` minibatches are drawn per step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING, Any, Protocol
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.callbacks import BaseCallback
+from torch.nn import functional as F
+
+from sb3_sacha.common.buffers import MultiAgentReplayBuffer
+
+if TYPE_CHECKING:
+    from sb3_sacha.sacha.sacha import SACHA
+
+__all__ = ["EXPERTS", "DAggerSettings", "Expert", "behaviour_clone", "make_expert"]
+
+#: the named experts ``SACHA.pretrain`` accepts
+EXPERTS = ("pibt", "greedy")
+LEARNER_ACTIONS = ("sample", "argmax")
+
+
+class Expert(Protocol):
+    """A privileged policy bound to the training environment: one action per row for its current state."""
+
+    def predict(self, observation: Any, state: Any = None, episode_start: np.ndarray | None = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]: ...
+
+
+def make_expert(expert: str | Expert, env: Any, seed: int | None) -> Expert:
+    """The expert named ``expert`` (:data:`EXPERTS`) bound to ``env``, or ``expert`` itself if it has ``predict``."""
+    if not isinstance(expert, str):
+        if not callable(getattr(expert, "predict", None)):
+            raise TypeError(f"expert must be one of {EXPERTS} or have a predict method, got {type(expert).__name__}")
+        return expert
+    if expert == "pibt":
+        from sb3_sacha.baselines.pibt import PIBTPolicy
+
+        return PIBTPolicy(env, seed=seed)
+    if expert == "greedy":
+        from sb3_sacha.baselines.greedy import GreedyPolicy
+
+        return GreedyPolicy(env, seed=seed)
+    raise ValueError(f"expert must be one of {EXPERTS} or an object with predict, got {expert!r}")
+
+
+def _fraction(name: str, value: float) -> float:
+    value = float(value)
+    if not 0.0 <= value <= 1.0:
+        raise ValueError(f"{name} must lie in [0, 1], got {value!r}")
+    return value
+
+
+def _positive(name: str, value: int) -> int:
+    if isinstance(value, bool) or int(value) != value or value < 1:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+@dataclass(frozen=True)
+class DAggerSettings:
+    """Settings of the planner warm start.
+
+    :param beta_start: probability that a row executes the expert's action at the start.
+    :param beta_end: that probability at the end of the schedule (linear in the agent-steps of the pretraining).
+    :param batch_size: agent rows per minibatch (whole vector steps, as the replay buffer samples them).
+    :param gradient_steps: minibatches per vector step.
+    :param buffer_size: capacity of the aggregated dataset in agent rows (oldest steps are overwritten).
+    :param learning_rate: Adam learning rate of the actor during the warm start.
+    :param learner_actions: how the learner acts on the rows the expert does not drive: ``"sample"`` or ``"argmax"``.
+    """
+
+    beta_start: float = 1.0
+    beta_end: float = 0.2
+    batch_size: int = 512
+    gradient_steps: int = 2
+    buffer_size: int = 500_000
+    learning_rate: float = 3e-4
+    learner_actions: str = "sample"
+
+    def __post_init__(self) -> None:
+        _fraction("beta_start", self.beta_start)
+        _fraction("beta_end", self.beta_end)
+        _positive("batch_size", self.batch_size)
+        _positive("gradient_steps", self.gradient_steps)
+        _positive("buffer_size", self.buffer_size)
+        if not float(self.learning_rate) > 0.0 or not np.isfinite(self.learning_rate):
+            raise ValueError(f"learning_rate must be a positive number, got {self.learning_rate!r}")
+        if self.learner_actions not in LEARNER_ACTIONS:
+            raise ValueError(f"learner_actions must be one of {LEARNER_ACTIONS}, got {self.learner_actions!r}")
+
+    def beta(self, progress: float) -> float:
+        """The expert's share at ``progress`` in [0, 1] of the schedule."""
+        progress = min(max(float(progress), 0.0), 1.0)
+        return self.beta_start + (self.beta_end - self.beta_start) * progress
+
+
+def cloning_loss(logits: th.Tensor, labels: th.Tensor) -> tuple[th.Tensor, float]:
+    """Cross-entropy of the actor's logits (B, 5) against the expert's actions (B,), and the share it matches."""
+    loss = F.cross_entropy(logits, labels)
+    accuracy = float((logits.detach().argmax(dim=-1) == labels).float().mean().item())
+    return loss, accuracy
+
+
+class _Cloner:
+    """One DAgger run on ``model``'s environment; ``run`` advances ``model.pretrain_timesteps``."""
+
+    def __init__(self, model: SACHA, expert: str | Expert, settings: DAggerSettings, total_timesteps: int) -> None:
+        env = model.get_env()
+        if env is None:
+            raise ValueError("pretrain needs the model's environment: pass env= to SACHA or SACHA.load")
+        self.model, self.env, self.settings = model, env, settings
+        self.total_timesteps = total_timesteps
+        self.expert = make_expert(expert, env, model.seed)
+        self.policy = model.policy
+        self.buffer = MultiAgentReplayBuffer(
+            settings.buffer_size, model.observation_space, model.action_space, device=model.device, n_envs=env.num_envs,
+            hidden_size=self.policy.hidden_size,
+        )
+        self.optimizer = model.actor.optimizer
+        self.rng = np.random.default_rng(model.seed)
+        self.rows = env.num_envs
+
+    def run(self, callback: BaseCallback | None) -> None:
+        model, settings = self.model, self.settings
+        for group in self.optimizer.param_groups:
+            group["lr"] = settings.learning_rate
+        obs = self.env.reset()
+        hidden = np.zeros((self.rows, self.policy.hidden_size), dtype=np.float32)
+        episode_start = np.ones(self.rows, dtype=bool)
+        history: dict[str, list[float]] = {"loss": [], "accuracy": [], "success": []}
+        if callback is not None:
+            callback.on_training_start(locals(), globals())
+        end = model.pretrain_timesteps + self.total_timesteps
+        while model.pretrain_timesteps < end:
+            beta = settings.beta(model.pretrain_timesteps / max(model.pretrain_total, 1))
+            labels, _ = self.expert.predict(obs, None, episode_start, deterministic=True)
+            labels = np.asarray(labels, dtype=np.int64).reshape(-1)
+            own, next_hidden = self.policy.predict(obs, hidden, deterministic=settings.learner_actions == "argmax")
+            actions = np.where(self.rng.random(self.rows) < beta, labels, own)
+            new_obs, rewards, dones, infos = self.env.step(actions)
+            self.buffer.add(obs, new_obs, labels, rewards, dones, infos, hidden=hidden)
+            if next_hidden is not None:
+                hidden = np.where(dones[:, None], 0.0, next_hidden).astype(np.float32)
+            obs, episode_start = new_obs, dones.astype(bool)
+            model.pretrain_timesteps += self.rows
+            finished = {id(infos[row]["episode_metrics"]): infos[row]["episode_metrics"]
+                        for row in np.flatnonzero(dones) if "episode_metrics" in infos[row]}
+            history["success"].extend(float(metrics["success"]) for metrics in finished.values())
+            for _ in range(settings.gradient_steps):
+                loss, accuracy = self._gradient_step()
+                history["loss"].append(loss)
+                history["accuracy"].append(accuracy)
+            self._record(beta, history)
+            if callback is not None:
+                callback.update_locals(locals())
+                if not callback.on_step():
+                    break
+        if callback is not None:
+            callback.on_training_end()
+
+    def _gradient_step(self) -> tuple[float, float]:
+        self.policy.set_training_mode(True)
+        data = self.buffer.sample(self.settings.batch_size)
+        hidden = data.hidden if self.policy.hidden_size else None
+        logits, _ = self.model.actor(data.observations, hidden)
+        loss, accuracy = cloning_loss(logits, data.actions)
+        self.optimizer.zero_grad()
+        loss.backward()
+        self.optimizer.step()
+        if self.model.actor_target is not None:  # the target actor starts from the clone
+            self.model.actor_target.load_state_dict(self.model.actor.state_dict())
+        return float(loss.item()), accuracy
+
+    def _record(self, beta: float, history: dict[str, list[float]]) -> None:
+        logger = getattr(self.model, "_logger", None)
+        if logger is None:
+            return
+        window = 200
+        logger.record("pretrain/beta", beta)
+        logger.record("pretrain/timesteps", self.model.pretrain_timesteps)
+        for key in ("loss", "accuracy", "success"):
+            if history[key]:
+                del history[key][:-window]
+                logger.record(f"pretrain/{key}", float(np.mean(history[key])))
+
+
+def behaviour_clone(model: SACHA, total_timesteps: int, expert: str | Expert = "pibt", settings: DAggerSettings | None = None,
+                    callback: BaseCallback | None = None, schedule_timesteps: int | None = None) -> DAggerSettings:
+    """Run DAgger on ``model``'s environment for ``total_timesteps`` agent-steps (see the module docstring).
+
+    :param schedule_timesteps: agent-steps over which ``beta`` anneals (counted from the first pretraining of the
+        model, so that a run resumed from a checkpoint continues the same schedule); ``total_timesteps`` by default.
+    :return: the settings used.
+    """
+    settings = settings or DAggerSettings()
+    total_timesteps = _positive("total_timesteps", total_timesteps)
+    if schedule_timesteps is not None:
+        model.pretrain_total = _positive("schedule_timesteps", schedule_timesteps)
+    elif model.pretrain_total <= model.pretrain_timesteps:
+        model.pretrain_total = model.pretrain_timesteps + total_timesteps
+    cloner = _Cloner(model, expert, settings, total_timesteps)
+    if callback is not None:
+        callback.init_callback(model)  # type: ignore[arg-type]
+    cloner.run(callback)
+    model.pretrain_settings = {**asdict(settings), "expert": expert if isinstance(expert, str) else type(expert).__name__}
+    model._last_obs = None  # the next learn() resets the environment and the memory
+    model._last_hidden = None
+    return settings
