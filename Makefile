@@ -9,7 +9,7 @@ TORCH_PIN ?= torch==2.13.0
 EXTRAS ?= test,render,extra,zoo
 PYTEST_ARGS ?=
 
-.PHONY: install test demo lint bench clean distclean
+.PHONY: install test demo train-demo lint bench clean distclean
 
 install: $(STAMP)
 
@@ -27,8 +27,13 @@ test: $(STAMP)
 		set -x; $(VPY) -m pytest $(PYTEST_ARGS) tests; \
 	fi
 
+# the shipped SACHA model plans for den312d beside PIBT and greedy (no training; under 3 minutes)
 demo: $(STAMP)
 	$(VPY) -m sb3_sacha.demo
+
+# a few minutes' training from scratch on small maps, with a learning curve
+train-demo: $(STAMP)
+	$(VPY) -m sb3_sacha.demo --train
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

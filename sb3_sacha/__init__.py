@@ -3,6 +3,7 @@
 import os
 
 from sb3_sacha.envs import AgentVecEnv, AgentVectorEnv, POMAPFEnv, register_envs
+from sb3_sacha.pretrained import load_pretrained
 from sb3_sacha.sacha import SACHA, AttnCommPolicy, AttnPolicy, HeuristicAttentionExtractor
 
 with open(os.path.join(os.path.dirname(__file__), "version.txt")) as _file_handler:
@@ -19,4 +20,5 @@ __all__ = [
     "HeuristicAttentionExtractor",
     "POMAPFEnv",
     "__version__",
+    "load_pretrained",
 ]

@@ -17,15 +17,18 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "enjoy": ("sb3_sacha.enjoy", "roll out a trained model with rl-zoo's enjoy.py arguments"),
     "benchmark": ("sb3_sacha.benchmark", "the paper's evaluation protocol on MovingAI maps (Table II / Fig. 2)"),
     "render": ("sb3_sacha.render", "draw an episode of a policy as a GIF, PNG or SVG (like the paper's Fig. 1)"),
-    "demo": ("sb3_sacha.demo", "a few minutes' training on small maps, a results table and a picture"),
+    "demo": ("sb3_sacha.demo", "the shipped model plans on a MovingAI map beside PIBT and greedy (--train: train one)"),
+    "scen": ("sb3_sacha.scen", "seeded random MovingAI scenario files {map}-{label}-{k}.scen for maps"),
 }
 
 EPILOG = """examples:
   sb3-sacha demo
   sb3-sacha train --algo sacha --env POMAPF-v0 -n 100000 -f logs
-  sb3-sacha benchmark --policy logs/sacha/POMAPF-v0_1/POMAPF-v0.zip --maps random-32-32-10 --agents 4,8
-  sb3-sacha benchmark --policy pibt --maps-dir ../shared/maps --scen-dir ../shared/scen
-  sb3-sacha render --policy greedy --map ../shared/maps/random-32-32-10.map --agents 16 --out episode.gif
+  sb3-sacha benchmark --policy sacha --maps random-32-32-10 --agents 4,8
+  sb3-sacha benchmark --policy logs/sacha/POMAPF-v0_1/POMAPF-v0.zip --shield pibt
+  sb3-sacha benchmark --policy pibt --maps-dir my-maps --scen-dir my-scen
+  sb3-sacha render --policy sacha --map den312d --agents 16 --out episode.gif
+  sb3-sacha scen --map den312d --agents 64 --files 25 --seed 0 --out my-scen
 
 Run 'sb3-sacha COMMAND --help' for the options of one command."""
 

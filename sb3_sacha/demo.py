@@ -1,8 +1,12 @@
-"""Demo: train SACHA for a few minutes on small random maps, compare it with the greedy baseline, draw an episode.
+"""``sb3-sacha demo``: a shipped, trained SACHA model plans for a MovingAI map, beside PIBT and the greedy baseline.
 
-Run with ``python -m sb3_sacha.demo`` (or ``make demo``); ``--policy greedy`` skips training for a quick look at the
-environment; ``--help`` lists the options. The default task is the reference task of ``benchmarks/learning.py``:
-8 training instances of 4 agents on 8 x 8 maps with obstacle density 0.15 and 64 steps per episode.
+``sb3-sacha demo`` (or ``make demo``, ``python -m sb3_sacha.demo``) loads the shipped ``sacha`` model, runs it on a
+few of the shipped scenarios of den312d with 16 agents (none of which it saw in training), alone and with the
+CS-PIBT shield, beside PIBT and the greedy baseline; it prints one row per policy (success rate, average step per
+agent, collisions per agent-step) and writes a GIF of one SACHA episode. No training; well under 3 minutes on 2 cores.
+
+``sb3-sacha demo --train`` (``make train-demo``) trains SACHA from scratch for a few minutes on small random maps
+instead, compares it with the greedy baseline on unseen instances, and draws the learning curve and an episode.
 """
 
 from __future__ import annotations
@@ -10,6 +14,7 @@ from __future__ import annotations
 import argparse
 import time
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -18,40 +23,136 @@ from stable_baselines3.common.callbacks import BaseCallback
 from sb3_sacha.baselines import GreedyPolicy
 from sb3_sacha.common.callbacks import TimeLimitCallback, finished_episodes
 from sb3_sacha.envs import AgentVecEnv, make_pomapf
+from sb3_sacha.envs.maps import MAPS_PATH_ENV, check_scen_matches_map, find_scen_files, load_map, read_scen, resolve_data_file
+from sb3_sacha.envs.pomapf import POMAPFEnv
 from sb3_sacha.envs.rendering import render_ansi, render_rgb, save_image
+from sb3_sacha.evaluation.paper import paper_max_steps
+from sb3_sacha.evaluation.policies import resolve_policy
+from sb3_sacha.evaluation.runner import Setting, run_setting
 
 #: seconds of training (after learning_starts) used to measure the speed that sizes the --minutes budget
 CALIBRATION_SECONDS = 20.0
-#: the unseen evaluation instances are drawn with seed + this offset
+#: the unseen evaluation instances of the training demo are drawn with seed + this offset
 EVAL_SEED_OFFSET = 10_000
+#: rows of the planning demo: label -> (policy, shield)
+DEMO_POLICIES: dict[str, tuple[str | None, str | None]] = {
+    "SACHA": (None, None),  # None: the --model
+    "SACHA + shield": (None, "pibt"),
+    "PIBT": ("pibt", None),
+    "greedy": ("greedy", None),
+}
 Policy = Any  # an object with SB3's predict(obs, state, episode_start, deterministic)
 
 
+def _positive(parser: argparse.ArgumentParser, args: argparse.Namespace, names: Sequence[str]) -> None:
+    for name in names:
+        value = getattr(args, name)
+        if value is not None and value < 1:
+            parser.error(f"--{name.replace('_', '-')} must be >= 1, got {value}")
+
+
+def _check_writable(parser: argparse.ArgumentParser, option: str, path: Path) -> None:
+    """Exit with a usage error now, not after the training, when ``path`` cannot be written."""
+    import os
+
+    parent = path.parent if str(path.parent) else Path(".")
+    if path.is_dir():
+        parser.error(f"{option} {path}: is a folder, expected a file name")
+    if not parent.is_dir():
+        parser.error(f"{option} {path}: the folder {parent} does not exist")
+    if not os.access(parent, os.W_OK):
+        parser.error(f"{option} {path}: the folder {parent} is not writable")
+
+
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog="python -m sb3_sacha.demo", description=__doc__.splitlines()[0])
-    parser.add_argument("--policy", choices=("sacha", "greedy"), default="sacha",
-                        help="train SACHA and compare it with greedy (default), or roll out greedy only")
-    parser.add_argument("--minutes", type=float, default=5.0, help="training time budget")
-    parser.add_argument("--timesteps", type=int, default=None, help="train this many agent-steps instead of --minutes")
-    parser.add_argument("--agents", type=int, default=4, help="number of agents")
-    parser.add_argument("--size", type=int, default=8, help="side of the square random maps")
-    parser.add_argument("--density", type=float, default=0.15, help="obstacle density of the maps")
-    parser.add_argument("--max-steps", type=int, default=64, help="episode step limit")
-    parser.add_argument("--instances", type=int, default=8, help="training instances (of --agents agents each)")
-    parser.add_argument("--episodes", type=int, default=20, help="unseen evaluation instances")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the model, the maps and the instances")
-    parser.add_argument("--cell-size", type=int, default=16, help="pixels per cell in the image")
-    parser.add_argument("--out", default="demo_episode.png", help="PNG of an evaluation episode with the agents' trails")
-    parser.add_argument("--save", default=None, help="save the trained model to this zip")
+    parser = argparse.ArgumentParser(prog="sb3-sacha demo", description=__doc__.splitlines()[0])
+    parser.add_argument("--train", action="store_true", help="train SACHA from scratch on small maps instead (minutes)")
+    plan = parser.add_argument_group("planning demo (the default)")
+    plan.add_argument("--model", default="sacha", help="a shipped model name (sacha, sacha_c) or a model zip (default: sacha)")
+    plan.add_argument("--map", default="den312d", help="MovingAI map name (default: den312d)")
+    plan.add_argument("--scen-dir", type=Path, help="folder of the map's .scen files (default: the shipped scenarios)")
+    plan.add_argument("--scen-files", type=int, default=5, help="scenario files, the first K (default: 5)")
+    plan.add_argument("--deterministic", action="store_true", help="SACHA takes the argmax action (default: samples, seeded)")
+    train = parser.add_argument_group("training demo (--train)")
+    train.add_argument("--policy", choices=("sacha", "greedy"), default="sacha",
+                       help="with --train: train SACHA and compare it with greedy (default), or roll out greedy only")
+    train.add_argument("--minutes", type=float, default=5.0, help="training time budget")
+    train.add_argument("--timesteps", type=int, default=None, help="train this many agent-steps instead of --minutes")
+    train.add_argument("--size", type=int, default=8, help="side of the square random maps")
+    train.add_argument("--density", type=float, default=0.15, help="obstacle density of the maps")
+    train.add_argument("--instances", type=int, default=8, help="training instances (of --agents agents each)")
+    train.add_argument("--episodes", type=int, default=20, help="unseen evaluation instances")
+    train.add_argument("--curve", default="demo_curve.png", help="PNG of the training success rate over agent-steps")
+    train.add_argument("--save", default=None, help="save the trained model to this zip")
+    parser.add_argument("--agents", type=int, default=None, help="number of agents (default: 16; 4 with --train)")
+    parser.add_argument("--max-steps", type=int, default=None,
+                        help="episode step limit (default: the paper's, 256 or 512 on warehouse; 64 with --train)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the sampled actions, the maps and the instances")
+    parser.add_argument("--cell-size", type=int, default=None,
+                        help="pixels per cell in the picture (default: 6; 16 with --train)")
+    parser.add_argument("--out", default=None,
+                        help="picture of an episode: GIF of a SACHA episode (default demo_episode.gif; PNG with --train)")
     args = parser.parse_args(argv)
-    for name in ("agents", "size", "max_steps", "instances", "episodes", "cell_size"):
-        if getattr(args, name) < 1:
-            parser.error(f"--{name.replace('_', '-')} must be >= 1")
-    if args.minutes <= 0 or (args.timesteps is not None and args.timesteps < 1):
-        parser.error("--minutes and --timesteps must be positive")
+    _positive(parser, args, ("agents", "max_steps", "instances", "episodes", "cell_size", "scen_files", "size", "timesteps"))
+    if not args.minutes > 0:
+        parser.error(f"--minutes must be positive, got {args.minutes}")
+    if not 0.0 <= args.density < 1.0:
+        parser.error(f"--density must lie in [0, 1), got {args.density}")
+    if args.save is not None:
+        _check_writable(parser, "--save", Path(args.save))
+    defaults = {"agents": 4, "max_steps": 64, "cell_size": 16, "out": "demo_episode.png"} if args.train else \
+        {"agents": 16, "max_steps": None, "cell_size": 6, "out": "demo_episode.gif"}
+    for name, value in defaults.items():
+        if getattr(args, name) is None:
+            setattr(args, name, value)
     return args
 
 
+# ------------------------------------------------------------------ the planning demo (default)
+def demo_setting(args: argparse.Namespace) -> Setting:
+    """The demo's setting: the first ``--scen-files`` scenarios of ``--map`` with ``--agents`` agents (checked now)."""
+    map_path = resolve_data_file(args.map, ".map", MAPS_PATH_ENV)
+    grid = load_map(map_path)
+    name = map_path.stem
+    scen_paths = find_scen_files(name, args.scen_dir)[: args.scen_files]
+    if not scen_paths:
+        raise ValueError(f"no scenario files for map {name!r}" + (f" in {args.scen_dir}" if args.scen_dir else ""))
+    for path in scen_paths:
+        scenario = read_scen(path)
+        check_scen_matches_map(scenario, grid)
+        if scenario.n_agents < args.agents:
+            raise ValueError(f"{path}: holds {scenario.n_agents} agents, fewer than the {args.agents} asked for")
+    return Setting(name, map_path, args.agents, tuple(scen_paths), args.max_steps or paper_max_steps(name))
+
+
+def planning_demo(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
+    """Run the four demo policies on the demo setting, print the table and draw one SACHA episode."""
+    from sb3_sacha.render import render_episode
+
+    setting = demo_setting(args)
+    model = resolve_policy(args.model)
+    mode = "argmax" if args.deterministic else f"sampled, seed {args.seed}"
+    print(f"{setting.map_name}, {setting.n_agents} agents, {len(setting.scen_paths)} scenario files "
+          f"({setting.scen_paths[0].parent}), {setting.max_steps} steps; SACHA = {args.model} ({mode})", flush=True)
+    print(f"{'policy':<16} {'success':>7} {'avg step':>9} {'collisions':>11} {'s/instance':>11}   (collisions per agent-step)")
+    table: dict[str, dict[str, Any]] = {}
+    for label, (spec, shield) in DEMO_POLICIES.items():
+        source = resolve_policy(spec, shield) if spec else type(model)(model.spec, model.kind, shield, model.model)
+        row = run_setting(setting, source, seed=args.seed, deterministic=args.deterministic or spec is not None)
+        table[label] = row
+        print(f"{label:<16} {row['success_rate']:>7.2f} {row['avg_step']:>9.1f} {row['collisions_per_agent_step']:>11.4f} "
+              f"{row['runtime_s']:>11.2f}", flush=True)
+    scenario = read_scen(setting.scen_paths[0])
+    n = setting.n_agents
+    env = POMAPFEnv(load_map(setting.map_path), scenario.starts[:n], scenario.goals[:n], max_episode_steps=setting.max_steps)
+    drawn = render_episode(model, env, args.out, cell_size=args.cell_size, seed=args.seed,
+                           deterministic=args.deterministic)
+    result = "solved" if drawn["metrics"]["success"] else "not solved"
+    print(f"\nwrote {drawn['out']}: SACHA on {setting.scen_paths[0].name} ({result} in {drawn['paths'].shape[1] - 1} steps)")
+    return table
+
+
+# ------------------------------------------------------------------ the training demo (--train)
 def make_venv(args: argparse.Namespace, instances: int, seed: int) -> AgentVecEnv:
     kwargs = {"num_agents": args.agents, "map_size": args.size, "density": args.density, "max_episode_steps": args.max_steps}
     venv = AgentVecEnv([lambda: make_pomapf("POMAPF-v0", **kwargs) for _ in range(instances)])
@@ -89,14 +190,18 @@ def picture_episode(policy_for: Callable[[AgentVecEnv], Policy], venv: AgentVecE
 class ProgressPrinter(BaseCallback):
     """Print the training success rate of the last episodes every ``every`` seconds (counted from ``start``)."""
 
-    def __init__(self, start: float, every: float = 30.0) -> None:
+    def __init__(self, start: float, every: float = 30.0, curve: list[tuple[int, float]] | None = None) -> None:
         super().__init__()
         self.start, self.every = start, every
         self.successes: list[bool] = []
+        self.curve = curve if curve is not None else []  # (agent-steps, success rate of the last 100 episodes)
         self._last = start
 
     def _on_step(self) -> bool:
-        self.successes.extend(m["success"] for _, m in finished_episodes(self.locals["infos"]))
+        finished = [m["success"] for _, m in finished_episodes(self.locals["infos"])]
+        if finished:
+            self.successes.extend(finished)
+            self.curve.append((self.num_timesteps, float(np.mean(self.successes[-100:]))))
         now = time.perf_counter()
         if now - self._last >= self.every:
             self._last = now
@@ -128,7 +233,7 @@ class RateMeter(BaseCallback):
         return False
 
 
-def train_sacha(args: argparse.Namespace) -> Any:
+def train_sacha(args: argparse.Namespace, curve: list[tuple[int, float]] | None = None) -> Any:
     """Train for ``--timesteps``, or for ``--minutes``: the speed measured over the first gradient steps sizes the
     step budget, so that the learning-rate and entropy schedules run their course within the time."""
     from sb3_sacha.sacha import SACHA
@@ -138,7 +243,7 @@ def train_sacha(args: argparse.Namespace) -> Any:
           f"density {args.density}, {args.max_steps} steps: {budget}", flush=True)
     model = SACHA("AttnPolicy", make_venv(args, args.instances, args.seed), seed=args.seed)
     start = time.perf_counter()
-    printer = ProgressPrinter(start)
+    printer = ProgressPrinter(start, curve=curve)
     if args.timesteps:
         model.learn(args.timesteps, callback=printer)
     else:
@@ -152,9 +257,23 @@ def train_sacha(args: argparse.Namespace) -> Any:
             model.learn(steps, callback=[printer, TimeLimitCallback(1.25 * remaining)], reset_num_timesteps=False)
     print(f"trained {model.num_timesteps} agent-steps in {time.perf_counter() - start:.0f} s", flush=True)
     if args.save:
-        model.save(args.save)
-        print(f"saved the model to {args.save}")
+        save_or_keep(model, args.save)
     return model
+
+
+def save_or_keep(model: Any, path: str) -> Path:
+    """Save ``model`` to ``path``; if that fails, to a temporary file, and say where (the training is never lost)."""
+    try:
+        model.save(path)
+        print(f"saved the model to {path}")
+        return Path(path)
+    except OSError as error:
+        import tempfile
+
+        fallback = Path(tempfile.mkdtemp(prefix="sb3_sacha_demo_")) / "model.zip"
+        model.save(fallback)
+        print(f"could not write {path} ({error.strerror or error}); the model is saved in {fallback}")
+        return fallback
 
 
 def _summary(label: str, results: list[dict]) -> str:
@@ -164,13 +283,35 @@ def _summary(label: str, results: list[dict]) -> str:
     return f"{label:<22} {success:>7.2f} {avg_step:>9.1f} {collisions:>11.4f}"
 
 
-def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
-    """Run the demo; returns the evaluation metrics of the demo's policy (SACHA deterministic, or greedy)."""
-    args = parse_args(argv)
+def save_learning_curve(path: str, points: list[tuple[int, float]]) -> bool:
+    """Plot the training success rate against agent-steps to ``path``; False when there is nothing to plot."""
+    if not points:
+        return False
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib import pyplot as plt
+
+    steps, rates = zip(*points)
+    figure, axes = plt.subplots(figsize=(6, 3.5))
+    axes.plot(steps, rates, marker=".")
+    axes.set_xlabel("agent-steps")
+    axes.set_ylabel("training success rate (last 100 episodes)")
+    axes.set_ylim(-0.02, 1.02)
+    axes.grid(alpha=0.3)
+    figure.tight_layout()
+    figure.savefig(path, dpi=100)
+    plt.close(figure)
+    return True
+
+
+def training_demo(args: argparse.Namespace) -> list[dict[str, Any]]:
+    """The training demo; returns the evaluation metrics of its policy (SACHA deterministic, or greedy)."""
     eval_seed = args.seed + EVAL_SEED_OFFSET
     policies: dict[str, tuple[Callable[[AgentVecEnv], Policy], bool]] = {"greedy baseline": (GreedyPolicy, True)}
+    curve: list[tuple[int, float]] = []
     if args.policy == "sacha":
-        model = train_sacha(args)
+        model = train_sacha(args, curve)
         policies = {"SACHA (deterministic)": (lambda _: model, True), "SACHA (stochastic)": (lambda _: model, False),
                     **policies}
     print(f"\nmeans over {args.episodes} unseen instances: {args.agents} agents, {args.size}x{args.size} maps, "
@@ -188,7 +329,20 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
     image = render_rgb(instance.grid, final, instance.goals, cell_size=args.cell_size, trails=trails)
     save_image(args.out, image)
     print(f"\nwrote {args.out} ({image.shape[1]}x{image.shape[0]} pixels)")
+    if save_learning_curve(args.curve, curve):
+        print(f"wrote {args.curve} (training success rate over agent-steps)")
     return table[label]
+
+
+def main(argv: Sequence[str] | None = None) -> Any:
+    """Run the demo: the planning table (a dict label -> result row), or with ``--train`` the training demo's metrics."""
+    args = parse_args(argv)
+    if args.train:
+        return training_demo(args)
+    try:
+        return planning_demo(args)
+    except (ValueError, FileNotFoundError) as error:
+        raise SystemExit(f"sb3-sacha demo: error: {error}") from None
 
 
 if __name__ == "__main__":

@@ -207,7 +207,7 @@ def test_demo_main_writes_png(tmp_path, capsys):
     from sb3_sacha.demo import main
 
     out = tmp_path / "final.png"
-    results = main(["--policy", "greedy", "--agents", "2", "--size", "6", "--density", "0.1", "--max-steps", "8",
+    results = main(["--train", "--policy", "greedy", "--agents", "2", "--size", "6", "--density", "0.1", "--max-steps", "8",
                     "--episodes", "2", "--cell-size", "5", "--out", str(out)])
     assert len(results) == 2 and all("avg_step" in m for m in results)
     with Image.open(out) as image:

@@ -20,7 +20,7 @@ PACKAGE = Path(sb3_sacha.__file__).resolve().parent
 REPO = Path(__file__).resolve().parent.parent
 MAPS = ["random-32-32-10", "random-32-32-20", "random-64-64-10", "random-64-64-20", "den312d", "warehouse-10-20-10-2-1"]
 #: files under sb3_sacha/data that must reach every install (the package-data globs of pyproject.toml)
-SHIPPED = {"data/maps": "*.map", "data/scen": "*.scen", "data/zoo_configs": "*.yml"}
+SHIPPED = {"data/maps": "*.map", "data/scen": "*.scen", "data/zoo_configs": "*.yml", "data/models": "*.zip"}
 
 
 def test_the_data_lives_inside_the_package() -> None:

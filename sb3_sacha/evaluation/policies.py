@@ -18,6 +18,7 @@ from gymnasium import spaces
 
 from sb3_sacha.envs.config import N_ACTIONS, STAY
 from sb3_sacha.envs.vec_env import row_observation_space
+from sb3_sacha.pretrained import PRETRAINED, pretrained_path
 
 __all__ = [
     "SHIELDS",
@@ -213,8 +214,11 @@ def resolve_policy(spec: str, shield: str | None = None, fov_size: int = 9, num_
     if spec in names:
         return PolicySource(spec, "baseline", shield)
     path = Path(os.path.expanduser(spec))
+    if not path.is_file() and spec in PRETRAINED:
+        path = pretrained_path(spec)
     if not path.is_file():
-        raise ValueError(f"unknown policy {spec!r}: not a model file, and not a baseline ({', '.join(names)})")
+        raise ValueError(f"unknown policy {spec!r}: not a model file, a shipped model ({', '.join(PRETRAINED)}) "
+                         f"or a baseline ({', '.join(names)})")
     source = PolicySource(str(path), "model", shield)
     source.load()
     check_observation_space(source.model.observation_space, fov_size, num_neighbors, str(path))

@@ -13,7 +13,7 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.save_util import load_from_pkl
+from stable_baselines3.common.save_util import load_from_pkl, load_from_zip_file
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import ConstantSchedule, LinearSchedule, configure_logger, polyak_update
 from torch.nn import functional as F
@@ -68,6 +68,16 @@ def as_agent_vec_env(env: GymEnv | str | None) -> Any:
     if isinstance(getattr(env, "unwrapped", None), POMAPFEnv):  # a POMAPFEnv, or a gymnasium wrapper around one
         return AgentVecEnv([lambda: env])
     return env
+
+
+def same_row_observation(stored: spaces.Space, given: spaces.Space) -> bool:
+    """Whether two AgentVecEnv row spaces describe the same observation: equal ``fov`` and equal keys and shapes
+    (the bounds of the row indices differ between envs with different numbers of rows)."""
+    if not isinstance(stored, spaces.Dict) or not isinstance(given, spaces.Dict) or set(stored.spaces) != set(given.spaces):
+        return False
+    if "fov" not in stored.spaces or stored["fov"] != given["fov"]:
+        return False
+    return all(stored[key].shape == given[key].shape and stored[key].dtype == given[key].dtype for key in stored.spaces)
 
 
 def with_episode_metrics(callback: MaybeCallback) -> list[BaseCallback]:
@@ -398,6 +408,21 @@ class SACHA(OffPolicyAlgorithm):
         holds an :class:`~sb3_sacha.common.callbacks.EpisodeMetricsCallback`."""
         return super().learn(total_timesteps, with_episode_metrics(callback), log_interval, tb_log_name, reset_num_timesteps,
                              progress_bar)
+
+    @classmethod
+    def load(cls: type[SelfSACHA], path: str | pathlib.Path | io.BufferedIOBase, env: GymEnv | str | None = None,
+             device: th.device | str = "auto", custom_objects: dict[str, Any] | None = None, print_system_info: bool = False,
+             force_reset: bool = True, **kwargs: Any) -> SelfSACHA:
+        """SB3's ``load``; ``env`` may have another number of agent rows than the training env (the row spaces'
+        index bounds depend on it), as long as the observation itself (``fov``: K slots of L x L) is the same."""
+        if env is not None:
+            env = as_agent_vec_env(env)
+            data, _, _ = load_from_zip_file(path, device="cpu", custom_objects=custom_objects)
+            stored = (data or {}).get("observation_space")
+            if stored is not None and same_row_observation(stored, env.observation_space):
+                custom_objects = {**(custom_objects or {}), "observation_space": env.observation_space}
+        return super().load(path, env=env, device=device, custom_objects=custom_objects,  # type: ignore[return-value]
+                            print_system_info=print_system_info, force_reset=force_reset, **kwargs)
 
     def set_env(self, env: GymEnv | str, force_reset: bool = True) -> None:
         super().set_env(as_agent_vec_env(env), force_reset)
