@@ -1,8 +1,8 @@
 """Agent-steps per second of random play with the full observation built every step.
 
-Configuration of issue #2: 64 agents on a 32x32 map of obstacle density 0.2, 9x9 field of view, K = 3 slots;
-one instance (POMAPFEnv) and 16 instances in one AgentVecEnv. Prints the figures and their ratio to the
-POGEMA 1.4.0 reference measured on this machine (about 130k agent-steps/s, its ``soft`` collision system).
+Configuration: 64 agents on a 32x32 map of obstacle density 0.2, 9x9 field of view, K = 3 slots; one instance
+(POMAPFEnv) and 16 instances in one AgentVecEnv. Prints the figures and their ratio to the POGEMA 1.4.0 reference
+for this configuration (130k agent-steps/s on a 2-core Xeon, its ``soft`` collision system; docs/benchmarks.md).
 
     python benchmarks/env_speed.py [--steps 2000] [--pogema]
 
@@ -19,7 +19,7 @@ import numpy as np
 
 from sb3_sacha.envs import AgentVecEnv, POMAPFEnv, RandomGridSampler
 
-POGEMA_REFERENCE = 130_000.0  # agent-steps/s, POGEMA 1.4.0 on this 2-core machine (issue #2)
+POGEMA_REFERENCE = 130_000.0  # agent-steps/s, POGEMA 1.4.0 on a 2-core Xeon (docs/benchmarks.md)
 
 
 def make_env(seed: int, num_agents: int = 64, size: int = 32, density: float = 0.2) -> POMAPFEnv:

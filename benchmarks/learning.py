@@ -1,7 +1,7 @@
 """Learning check: train SACHA with library defaults on a small task, then evaluate the deterministic policy.
 
     python benchmarks/learning.py --task single   # 1 agent on empty 8x8 maps
-    python benchmarks/learning.py --task reference --policy AttnPolicy --steps 300000   # issue #3's reference task
+    python benchmarks/learning.py --task reference --policy AttnPolicy --steps 300000   # the reference task
 
     python benchmarks/learning.py --task reference --load model.zip --episodes 500 [--shield]   # evaluate only
     python benchmarks/learning.py --task reference --baseline greedy --episodes 500

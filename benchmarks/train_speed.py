@@ -2,7 +2,7 @@
 
     python benchmarks/train_speed.py [--steps 20000] [--policy AttnPolicy]
 
-Prints agent-steps/s and gradient steps/s of ``learn()`` on the reference task of issue #3 (8 instances x 4
+Prints agent-steps/s and gradient steps/s of ``learn()`` on the reference task of benchmarks/learning.py (8 instances x 4
 agents, 8 x 8 maps, density 0.15), the share of wall time spent in the environment and the replay buffer, and
 for both presets ("cpu", "paper") the parameter count and the time of one actor forward pass over 64 agents.
 """

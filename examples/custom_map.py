@@ -1,15 +1,14 @@
 """Train SACHA on a MovingAI map of your own and evaluate it on a scenario of that map, next to the greedy baseline.
 
-    python examples/custom_map.py                                      # random-32-32-10 from ../shared
+    python examples/custom_map.py                                      # the shipped random-32-32-10
     python examples/custom_map.py --map my.map --scen my-1.scen --agents 8 --timesteps 200000
 
 Training draws new random starts and goals on the map at every episode; the evaluation plays the scenario's
-instance "first --agents agents of --scen". Bare names are looked up in $SB3_SACHA_MAPS / $SB3_SACHA_SCENS
-(default here: ../shared/maps and ../shared/scen next to the repository).
+instance "first --agents agents of --scen". Bare names are looked up in $SB3_SACHA_MAPS / $SB3_SACHA_SCENS,
+the current folder, then the maps and scenarios shipped in the package.
 """
 
 import argparse
-import os
 from pathlib import Path
 
 import numpy as np
@@ -17,11 +16,7 @@ import numpy as np
 from sb3_sacha import SACHA, AgentVecEnv, POMAPFEnv
 from sb3_sacha.baselines import GreedyPolicy
 from sb3_sacha.envs import load_map, make_pomapf
-from sb3_sacha.envs.maps import MAPS_PATH_ENV, SCEN_PATH_ENV, find_scen_files
-
-SHARED = Path(__file__).resolve().parents[1].parent / "shared"
-os.environ.setdefault(MAPS_PATH_ENV, str(SHARED / "maps"))
-os.environ.setdefault(SCEN_PATH_ENV, str(SHARED / "scen"))
+from sb3_sacha.envs.maps import SCEN_PATH_ENV, find_scen_files
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("--map", default="random-32-32-10", help="a .map path, or a name in $SB3_SACHA_MAPS")

@@ -8,14 +8,13 @@
 #   0.33 (density: null), 256 steps per episode (the paper's test limit on random maps).
 # From the authors' environment (the paper is silent): vertex_conflicts lowest_index, the lowest-index of several
 #   agents moving into one free cell enters (docs/environment.md).
-# Not in the paper, chosen and tested here on 2 CPU cores:
+# Not in the paper, chosen and tested on a 2-core Xeon (docs/benchmarks.md):
 #   * POMAPF-v0: the reference task of benchmarks/learning.py (8 instances of 4 agents, 8 x 8 maps, density 0.15,
 #     64 steps), 0.81 / 0.97 deterministic / stochastic success on 500 unseen instances after 300k agent-steps
-#     (docs/benchmarks.md, session 4), with the library defaults for the SAC settings (TD discount 0.95, forward-KL
-#     actor loss, a quarter of the instances acting greedily in rollouts (greedy_rollouts 0.25),
-#     learning rate 3e-4 -> 3e-5, batch 256 agent rows, buffer 1M, temperature auto_0.05 towards an annealed target
-#     entropy) and the "cpu" network preset ("paper" gives the authors' widths,
-#     slow on a CPU).
+#     (docs/benchmarks.md, "Learning on the reference task"), with the library defaults for the SAC settings (TD
+#     discount 0.95, forward-KL actor loss, a quarter of the instances acting greedily in rollouts (greedy_rollouts
+#     0.25), learning rate 3e-4 -> 3e-5, batch 256 agent rows, buffer 1M, temperature auto_0.05 towards an annealed
+#     target entropy) and the "cpu" network preset ("paper" gives the authors' widths, slow on a CPU).
 #   * the curriculum's promotion rule: success >= 0.9 over the last 100 counted episodes of a task (DHC's values),
 #     + 1 agent / + 5 map cells per promotion (DHC's steps), at most 0.2 agents per map cell, 72 agent rows (so the
 #     72-agent tasks fit), a new task layout every 4 x 256 steps; n_timesteps is a budget, not the paper's.
