@@ -19,7 +19,7 @@ from sb3_sacha.envs.config import DEFAULT_VERTEX_CONFLICTS, HEURISTIC_NORMS, VER
 from sb3_sacha.envs.maps import MAPS_PATH_ENV, SCEN_PATH_ENV, find_scen_files, read_scen, search_dirs
 from sb3_sacha.evaluation.atomic import atomic_dir, atomic_file
 from sb3_sacha.evaluation.paper import PAPER_AGENTS, PAPER_MAPS, paper_max_steps
-from sb3_sacha.evaluation.policies import SHIELDS, PolicySource, resolve_policy
+from sb3_sacha.evaluation.policies import SHIELDS, PolicySource, execution_mode_default, resolve_policy
 from sb3_sacha.evaluation.report import format_table, plot_results, require_matplotlib
 from sb3_sacha.evaluation.runner import EnvSettings, Setting, run_settings
 from sb3_sacha.evaluation.solutions import solution_filename, write_json_atomic
@@ -77,9 +77,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--workers", type=_positive_int, default=1, help="processes, settings split among them (default: 1)")
     parser.add_argument("--seed", type=int, default=0, help="seed of stochastic policies and tie breaks (default: 0)")
     mode = parser.add_mutually_exclusive_group()
-    mode.add_argument("--deterministic", dest="deterministic", action="store_true", default=True,
-                      help="most probable actions (the default)")
-    mode.add_argument("--stochastic", dest="deterministic", action="store_false", help="sample the actions")
+    mode.add_argument("--deterministic", dest="deterministic", action="store_true", default=None,
+                      help="a model takes its most probable actions (the argmax)")
+    mode.add_argument("--stochastic", dest="deterministic", action="store_false",
+                      help="a model samples its actions, seeded by --seed (the default for models; docs/evaluation.md)")
     parser.add_argument("--fov-size", type=_positive_int, default=9, help="field of view L, must match the model (default: 9)")
     parser.add_argument("--num-neighbors", type=_positive_int, default=3,
                         help="observation slots K, must match the model (default: 3)")
@@ -212,6 +213,8 @@ def _run(args: argparse.Namespace) -> int:
     settings = plan_settings(args)
     env_settings = EnvSettings(args.fov_size, args.num_neighbors, args.heuristic_norm, args.vertex_conflicts)
     source: PolicySource = resolve_policy(args.policy, args.shield, args.fov_size, args.num_neighbors)
+    if args.deterministic is None:  # models sample by default, baselines break their ties by the seeded rule
+        args.deterministic = execution_mode_default(source)
     began = time.perf_counter()
     rows = run_settings(settings, source, env_settings, args.seed, args.deterministic, args.save_paths is not None,
                         args.workers, _progress(args.quiet))

@@ -21,7 +21,13 @@ from sb3_sacha.envs.pomapf import POMAPFEnv
 from sb3_sacha.envs.rendering import BACKGROUND, FOV_BACKGROUND, OBSTACLE, agent_colors, goal_colors, render_rgb
 from sb3_sacha.evaluation.atomic import atomic_file
 from sb3_sacha.evaluation.paper import paper_max_steps
-from sb3_sacha.evaluation.policies import SHIELDS, PolicySource, pomapf_row_observation, resolve_policy
+from sb3_sacha.evaluation.policies import (
+    SHIELDS,
+    PolicySource,
+    execution_mode_default,
+    pomapf_row_observation,
+    resolve_policy,
+)
 
 __all__ = ["FORMATS", "episode_frames", "main", "render_episode", "run_episode", "svg_image"]
 
@@ -193,7 +199,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--no-trails", dest="trails", action="store_false", help="do not draw the agents' trails")
     parser.add_argument("--shield", choices=SHIELDS, help="make the policy's actions collision-free with PIBT")
     parser.add_argument("--seed", type=int, default=0, help="seed of the random instance and stochastic policies (default: 0)")
-    parser.add_argument("--stochastic", dest="deterministic", action="store_false", help="sample the actions")
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument("--deterministic", dest="deterministic", action="store_true", default=None,
+                      help="a model takes its most probable actions (the argmax)")
+    mode.add_argument("--stochastic", dest="deterministic", action="store_false",
+                      help="a model samples its actions, seeded by --seed (the default for models)")
     parser.add_argument("--fov-size", type=int, default=9, help="field of view L, must match the model (default: 9)")
     parser.add_argument("--num-neighbors", type=int, default=3, help="observation slots K, must match the model (default: 3)")
     parser.add_argument("--heuristic-norm", choices=HEURISTIC_NORMS, default="relative",
@@ -233,6 +243,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise ValueError(f"{args.out}: unknown picture format {args.out.suffix!r}; use one of {', '.join(FORMATS)}")
         env = _make_env(args)
         source = resolve_policy(args.policy, args.shield, args.fov_size, args.num_neighbors)
+        if args.deterministic is None:
+            args.deterministic = execution_mode_default(source)
         result = render_episode(source, env, args.out, cell_size=args.cell_size, fov_agent=args.fov, trails=args.trails,
                                 seed=args.seed, deterministic=args.deterministic, fps=args.fps)
     except (ValueError, FileNotFoundError, ImportError) as error:

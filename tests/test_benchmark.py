@@ -216,3 +216,19 @@ def test_active_rows_probabilities_match_the_full_batch(tmp_path) -> None:
     part, _ = active.action_probabilities(obs)
     keep = active.active
     assert np.allclose(part[keep], full[keep], atol=1e-6) and (part[~keep] == np.eye(5)[4]).all()
+
+
+def test_models_sample_by_default_reproducibly_and_baselines_keep_their_rule(tmp_path, maps_dir, scen_dir, capsys) -> None:
+    model = tiny_model(tmp_path)
+    base = ["--maps", MAP, "--agents", "4", "--scen-files", "2", "--max-steps", "12"]
+    runs = {}
+    for name, extra in (("a", []), ("b", []), ("argmax", ["--deterministic"]), ("greedy", None)):
+        out, paths = tmp_path / f"{name}.json", tmp_path / f"paths-{name}"
+        policy = ["--policy", "greedy"] if extra is None else ["--policy", str(model), *extra]
+        code, _, err = run([*policy, *base, "--out", str(out), "--save-paths", str(paths)], maps_dir, scen_dir, capsys)
+        assert code == 0, err
+        solutions = [[np.asarray(p).tolist() for p in read_solution(file)["paths"]] for file in sorted(paths.glob("*.json"))]
+        runs[name] = (json.loads(out.read_text())["config"]["deterministic"], solutions)
+    assert runs["a"][0] is False and runs["argmax"][0] is True and runs["greedy"][0] is True
+    assert runs["a"][1] == runs["b"][1]  # the same seed gives the same sampled paths
+    assert runs["a"][1] != runs["argmax"][1]

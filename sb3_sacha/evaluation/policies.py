@@ -27,6 +27,7 @@ __all__ = [
     "Predictor",
     "baseline_names",
     "check_observation_space",
+    "execution_mode_default",
     "pomapf_row_observation",
     "resolve_policy",
 ]
@@ -204,6 +205,12 @@ class PolicySource:
         if self.shield == "pibt":
             policy = _shield(policy, env, seed)
         return policy, active
+
+
+def execution_mode_default(source: PolicySource) -> bool:
+    """The ``deterministic`` flag the tools use when the user gives none: a model samples its actions (seeded), as
+    SB3's ``predict`` does; a baseline keeps its seeded deterministic rule (docs/evaluation.md, "Execution mode")."""
+    return source.kind != "model"
 
 
 def resolve_policy(spec: str, shield: str | None = None, fov_size: int = 9, num_neighbors: int = 3) -> PolicySource:
