@@ -257,7 +257,9 @@ class SACHA(OffPolicyAlgorithm):
         hidden = self._memory()
         if self.num_timesteps < learning_starts:
             actions = np.random.randint(0, self.action_space.n, size=n_envs)
-            self._next_hidden = hidden
+            # the memory runs during warm-up too, so the first transitions store the state the actor would have
+            _, next_hidden = self.policy.action_logits(self._last_obs, hidden) if self.policy.hidden_size else (None, None)
+            self._next_hidden = next_hidden if next_hidden is not None else hidden
         else:
             actions, next_hidden = self.policy.predict(self._last_obs, hidden, deterministic=self._greedy_rows())
             self._next_hidden = next_hidden if next_hidden is not None else hidden
@@ -270,6 +272,12 @@ class SACHA(OffPolicyAlgorithm):
         instance = np.asarray(self.env.agent_instance)  # type: ignore[union-attr]
         greedy = int(round(self.greedy_rollouts * (int(instance.max()) + 1)))
         return instance < greedy if greedy else False
+
+    def _setup_learn(self, total_timesteps: int, callback: MaybeCallback = None, reset_num_timesteps: bool = True,
+                     tb_log_name: str = "run", progress_bar: bool = False) -> tuple[int, BaseCallback]:
+        if reset_num_timesteps or self._last_obs is None:
+            self._last_hidden = None  # SB3 resets the environment: every row starts a new episode with a new memory
+        return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
 
     def _memory(self) -> np.ndarray:
         if self._last_hidden is None or self._last_hidden.shape != (self.n_envs, self.policy.hidden_size):
