@@ -381,3 +381,19 @@ def test_target_actor_is_a_polyak_copy_used_for_the_td_target(tmp_path) -> None:
     for a, b in zip(loaded.policy.actor_target.parameters(), target.parameters()):
         np.testing.assert_array_equal(a.detach().numpy(), b.detach().numpy())
     assert small_model().policy.actor_target is None
+
+
+def test_attention_residual_option_removes_the_residual_and_layernorm_from_actor_and_critic(tmp_path) -> None:
+    from sb3_sacha.common.layers import SlotAttention
+
+    layer = SlotAttention(8, 2, residual=False)
+    tokens, mask = th.randn(4, 3, 8), th.tensor([[1.0, 1, 0], [1, 0, 0], [1, 1, 1], [1, 0, 1]])
+    attended, _ = layer.attention(tokens, tokens, tokens, key_padding_mask=mask < 0.5, need_weights=False)
+    th.testing.assert_close(layer(tokens, mask), (attended * mask.unsqueeze(-1)).sum(dim=1))
+    plain = small_model(policy_kwargs={"features_extractor_kwargs": {**SMALL, "attention_residual": False}})
+    names = [name for name, _ in plain.policy.named_parameters()]
+    assert not any(".norm." in name for name in names)
+    assert any(".norm." in name for name, _ in small_model().policy.named_parameters())
+    plain.learn(60)
+    plain.save(tmp_path / "plain.zip")
+    assert not any(".norm." in name for name, _ in SACHA.load(tmp_path / "plain.zip").policy.named_parameters())

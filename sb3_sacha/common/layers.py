@@ -49,18 +49,24 @@ class SlotAttention(nn.Module):
     """Multi-head attention over the K slot tokens with empty slots masked out; returns the sum of the outputs.
 
     Slot 0 (the agent itself) is always present, so every row attends to at least one token.
+
+    :param embed_dim: size of the tokens.
+    :param num_heads: attention heads.
+    :param residual: add each token to its attention output and layer-normalise the sum (a transformer block's first
+        half; not in the paper, docs/algorithm.md); ``False`` sums the attention outputs as the paper describes.
     """
 
-    def __init__(self, embed_dim: int, num_heads: int = 2) -> None:
+    def __init__(self, embed_dim: int, num_heads: int = 2, residual: bool = True) -> None:
         super().__init__()
         self.attention = nn.MultiheadAttention(embed_dim, num_heads, batch_first=True)
-        self.norm = nn.LayerNorm(embed_dim)
+        self.norm = nn.LayerNorm(embed_dim) if residual else None
 
     def forward(self, tokens: th.Tensor, slot_mask: th.Tensor) -> th.Tensor:
         """tokens (B, K, D), slot_mask (B, K) with 1 = present -> (B, D)."""
         present = slot_mask > 0.5
         attended, _ = self.attention(tokens, tokens, tokens, key_padding_mask=~present, need_weights=False)
-        attended = self.norm(attended + tokens)
+        if self.norm is not None:
+            attended = self.norm(attended + tokens)
         return (attended * present.unsqueeze(-1)).sum(dim=1)
 
 

@@ -52,8 +52,12 @@ class HeuristicAttentionExtractor(BaseFeaturesExtractor):
 
     :param observation_space: the AgentVecEnv row space (a Dict with ``fov`` of shape (K, 3, L, L)).
     :param features_dim: size of slot encodings, memory and ``o_i``.
-    :param channels: convolution width. :param residual_blocks: residual blocks (0 = plain two-layer stack).
-    :param num_heads: attention heads. :param memory: use the GRU memory.
+    :param channels: convolution width.
+    :param residual_blocks: residual blocks (0 = plain two-layer stack).
+    :param num_heads: attention heads.
+    :param memory: use the GRU memory.
+    :param attention_residual: residual connection and LayerNorm around the attention (not in the paper; see
+        :class:`~sb3_sacha.common.layers.SlotAttention`); the critic follows the actor's setting.
     """
 
     def __init__(
@@ -64,12 +68,13 @@ class HeuristicAttentionExtractor(BaseFeaturesExtractor):
         residual_blocks: int = 0,
         num_heads: int = 2,
         memory: bool = True,
+        attention_residual: bool = True,
     ) -> None:
         super().__init__(observation_space, features_dim)
         side = observation_space["fov"].shape[-1]
         self.encoder = SlotEncoder(side, channels, residual_blocks, features_dim)
         self.memory = nn.GRUCell(features_dim, features_dim) if memory else None
-        self.attention = SlotAttention(features_dim, num_heads)
+        self.attention = SlotAttention(features_dim, num_heads, attention_residual)
 
     @property
     def hidden_size(self) -> int:
@@ -130,14 +135,14 @@ class AgentCentredCritic(nn.Module):
 
     def __init__(self, fov_size: int, features_dim: int = 128, channels: int = 32, residual_blocks: int = 0,
                  num_heads: int = 2, n_critics: int = 2, shared_encoder: SlotEncoder | None = None,
-                 memory_size: int = 0) -> None:
+                 memory_size: int = 0, attention_residual: bool = True) -> None:
         super().__init__()
         # a shared encoder (the actor's) is used detached and kept out of this module's parameters
         self._shared_encoder = (shared_encoder,) if shared_encoder is not None else None
         self.encoder = SlotEncoder(fov_size, channels, residual_blocks, features_dim) if shared_encoder is None else None
         self.n_critics = n_critics
         self.action_tokens = nn.ModuleList(nn.Linear(features_dim + N_ACTIONS, features_dim) for _ in range(n_critics))
-        self.attentions = nn.ModuleList(SlotAttention(features_dim, num_heads) for _ in range(n_critics))
+        self.attentions = nn.ModuleList(SlotAttention(features_dim, num_heads, attention_residual) for _ in range(n_critics))
         self.decoders = nn.ModuleList(mlp(features_dim, features_dim, N_ACTIONS) for _ in range(n_critics))
         # the agent's own actor memory (its observation history), added to its own token (critic_memory option)
         self.memory = nn.Linear(memory_size, features_dim) if memory_size else None
@@ -232,7 +237,7 @@ class SACHAPolicy(BasePolicy):
             self.actor_target.train(False)
             self.actor_target.requires_grad_(False)
         critic_kwargs = {key: self.features_extractor_kwargs[key]
-                         for key in ("features_dim", "channels", "residual_blocks", "num_heads")
+                         for key in ("features_dim", "channels", "residual_blocks", "num_heads", "attention_residual")
                          if key in self.features_extractor_kwargs}
         side = self.observation_space["fov"].shape[-1]
         shared = self.actor.extractor.encoder if self.share_features_extractor else None
