@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import math
+import numbers
 from dataclasses import dataclass
 from typing import Any
 
@@ -43,6 +45,13 @@ class RewardConfig:
     arrive: float = 0.0
     leave: float = 0.0
 
+    def __post_init__(self) -> None:
+        for item in dataclasses.fields(self):
+            value = getattr(self, item.name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
+                raise ValueError(f"reward {item.name!r} must be a finite number, got {value!r}")
+            object.__setattr__(self, item.name, float(value))
+
     @classmethod
     def from_value(cls, value: RewardConfig | dict[str, Any] | None) -> RewardConfig:
         """Build from ``None`` (defaults), an instance, or a dict of overrides; unknown keys raise ``ValueError``."""
@@ -55,5 +64,5 @@ class RewardConfig:
             unknown = sorted(set(value) - known)
             if unknown:
                 raise ValueError(f"Unknown reward key(s) {unknown}; known keys: {sorted(known)}")
-            return cls(**{key: float(val) for key, val in value.items()})
+            return cls(**value)
         raise TypeError(f"rewards must be a RewardConfig, a dict or None, not {type(value).__name__}")

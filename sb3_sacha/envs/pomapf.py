@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+import numbers
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +31,20 @@ def agent_observation_space(num_neighbors: int, fov_size: int, max_agents: int) 
         "neighbors": spaces.Box(-1, max(max_agents - 1, 0), shape=(num_neighbors,), dtype=np.int64),
         "slot_mask": spaces.Box(0.0, 1.0, shape=(num_neighbors,), dtype=np.float32),
     }
+
+
+def _check_int(name: str, value: Any, low: int) -> int:
+    """``value`` as an int, or ValueError unless it is an integer (not a float, not a bool) >= ``low``."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < low:
+        raise ValueError(f"POMAPFEnv: {name} must be an integer >= {low}, got {value!r}")
+    return int(value)
+
+
+def _check_unit(name: str, value: Any) -> float:
+    """``value`` as a float, or ValueError unless it is a finite number in [0, 1]."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value) or not 0 <= value <= 1:
+        raise ValueError(f"POMAPFEnv: {name} must be a number in [0, 1], got {value!r}")
+    return float(value)
 
 
 class POMAPFEnv(gym.Env):
@@ -96,23 +112,24 @@ class POMAPFEnv(gym.Env):
             if num_agents is not None and num_agents != n:
                 raise ValueError(f"num_agents={num_agents} does not match the {n} given starts")
             num_agents = n
-        if num_agents is None or int(num_agents) < 1:
-            raise ValueError(f"num_agents must be a positive integer when no instance is given, got {num_agents}")
-        self.num_agents = int(num_agents)
-        self.fov_size = fov_size
-        self.num_neighbors = num_neighbors
+        if num_agents is None:
+            raise ValueError("num_agents must be a positive integer when no instance is given, got None")
+        self.num_agents = _check_int("num_agents", num_agents, 1)
+        self.fov_size = _check_int("fov_size", fov_size, 3)
+        self.num_neighbors = _check_int("num_neighbors", num_neighbors, 1)
         self.heuristic_norm = heuristic_norm
         self.vertex_conflicts = vertex_conflicts
         self.render_mode = render_mode
-        self.rules = EpisodeRules(RewardConfig.from_value(rewards), float(hurl_lambda), float(gamma), int(max_episode_steps))
+        self.rules = EpisodeRules(RewardConfig.from_value(rewards), _check_unit("hurl_lambda", hurl_lambda),
+                                  _check_unit("gamma", gamma), _check_int("max_episode_steps", max_episode_steps, 1))
         self.max_episode_steps = self.rules.max_episode_steps
-        self._batch = BatchedEpisodes(fov_size, num_neighbors, heuristic_norm, vertex_conflicts)  # validates the sizes
+        self._batch = BatchedEpisodes(self.fov_size, self.num_neighbors, heuristic_norm, vertex_conflicts)  # odd L, rules
         self._slot = 0
         self._attached = False
         self._initial_seed = seed
         self._needs_reset = True
         n = self.num_agents
-        per_agent = agent_observation_space(num_neighbors, fov_size, n)
+        per_agent = agent_observation_space(self.num_neighbors, self.fov_size, n)
         self.observation_space = spaces.Dict(
             {
                 key: spaces.Box(space.low.min(), space.high.max(), shape=(n, *space.shape), dtype=space.dtype)

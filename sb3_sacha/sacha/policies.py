@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -42,6 +43,110 @@ def to_observation(obs: dict[str, np.ndarray] | dict[str, th.Tensor], device: th
         group = th.zeros(rows, dtype=th.long, device=device)
         position = th.full((rows, 2), -1, dtype=th.long, device=device)
     return MultiAgentObservation(fov, (neighbor_rows >= 0).float(), neighbor_rows, group, position)
+
+
+#: keys of the two observation layouts ``predict`` takes: an AgentVecEnv row batch, or one POMAPFEnv observation
+ROW_KEYS = ("fov", "neighbor_rows", "group", "position")
+POMAPF_KEYS = ("fov", "neighbors")
+
+
+def _shape(value: Any) -> tuple[int, ...] | None:
+    shape = getattr(value, "shape", None)
+    return tuple(int(size) for size in shape) if shape is not None else None
+
+
+def _all_finite(value: Any) -> bool:
+    if isinstance(value, th.Tensor):
+        return bool(th.isfinite(value).all())
+    array = np.asarray(value)
+    return array.dtype.kind not in "fc" or bool(np.isfinite(array).all())
+
+
+def _integer_values(value: Any) -> np.ndarray | None:
+    """The values of an integer array (None when it is not one: float or other dtypes)."""
+    array = value.detach().cpu().numpy() if isinstance(value, th.Tensor) else np.asarray(value)
+    return array if array.dtype.kind in "iu" else None
+
+
+def check_observation(observation: Any, fov_shape: tuple[int, ...], state: Any, episode_start: Any, hidden_size: int,
+                      deterministic: Any = False) -> None:
+    """ValueError (one line saying what differs) unless ``observation`` is a batch of rows of the policy's space.
+
+    :param observation: an AgentVecEnv observation (``fov`` (rows, K, 3, L, L), ``neighbor_rows`` (rows, K), ``group``
+        (rows, 1), ``position`` (rows, 2)) or a POMAPFEnv one (``fov`` (n, K, 3, L, L), ``neighbors`` (n, K)).
+    :param fov_shape: the policy's (K, 3, L, L).
+    :param state: None or the (rows, hidden_size) memory returned by the previous call.
+    :param episode_start: None or (rows,) booleans.
+    :param hidden_size: the memory size (0: no memory, ``state`` is ignored).
+    :param deterministic: a bool or (rows,) booleans.
+    """
+    if not isinstance(observation, Mapping):
+        raise ValueError(f"observation must be a dict of arrays (keys {', '.join(ROW_KEYS)}), got "
+                         f"{type(observation).__name__}")
+    layout = ROW_KEYS if "neighbor_rows" in observation else POMAPF_KEYS
+    missing = [key for key in layout if key not in observation]
+    if missing:
+        raise ValueError(f"observation lacks key(s) {', '.join(map(repr, missing))}: expected {', '.join(ROW_KEYS)} "
+                         f"(an AgentVecEnv observation) or {', '.join(POMAPF_KEYS)} (a POMAPFEnv observation)")
+    rows = _check_fov(observation["fov"], fov_shape)
+    _check_indices(observation, layout, rows, fov_shape[0])
+    _check_memory_and_flags(state, episode_start, deterministic, rows, hidden_size)
+
+
+def _check_fov(fov: Any, fov_shape: tuple[int, ...]) -> int:
+    """The number of rows of a valid ``fov`` batch."""
+    shape = _shape(fov)
+    K, channels, side = fov_shape[0], fov_shape[1], fov_shape[-1]
+    if shape is None:
+        raise ValueError(f"observation 'fov' must be an array, got {type(fov).__name__}")
+    if shape == tuple(fov_shape):
+        raise ValueError(f"observation 'fov' has shape {shape}, one agent's observation: expected a batch of rows "
+                         f"(rows, {K}, {channels}, {side}, {side}); add a leading row axis, e.g. fov[None]")
+    if len(shape) != 5:
+        raise ValueError(f"observation 'fov' has shape {shape}, expected (rows, {K}, {channels}, {side}, {side})")
+    rows = shape[0]
+    if shape[1] != K:
+        raise ValueError(f"observation 'fov' has K={shape[1]} slots, the model expects K={K} (num_neighbors)")
+    if shape[2] != channels or shape[3:] != (side, side):
+        raise ValueError(f"observation 'fov' is {shape[2]} x {shape[3]} x {shape[4]} (channels x L x L), the model "
+                         f"expects {channels} x {side} x {side} (fov_size={side})")
+    if not _all_finite(fov):
+        raise ValueError("observation 'fov' holds NaN or infinite values")
+    return rows
+
+
+def _check_indices(observation: Mapping, layout: tuple[str, ...], rows: int, K: int) -> None:
+    neighbor_key = "neighbor_rows" if layout is ROW_KEYS else "neighbors"
+    expected = {neighbor_key: (rows, K)}
+    if layout is ROW_KEYS:
+        expected.update(group=(rows, 1), position=(rows, 2))
+    for key, wanted in expected.items():
+        got = _shape(observation[key])
+        if got is None or (got != wanted and not (key == "group" and got == (rows,))):
+            raise ValueError(f"observation {key!r} has shape {got}, expected {wanted} for {rows} rows")
+        values = _integer_values(observation[key])
+        if values is None:
+            raise ValueError(f"observation {key!r} must hold integers")
+        low, high = (-1, rows - 1) if key == neighbor_key else (0, rows - 1) if key == "group" else (-1, None)
+        if values.size and (values.min() < low or (high is not None and values.max() > high)):
+            raise ValueError(f"observation {key!r} holds {int(values.min())}..{int(values.max())}, expected row indices in "
+                             f"[{low}, {high}] for {rows} rows")
+
+
+def _check_memory_and_flags(state: Any, episode_start: Any, deterministic: Any, rows: int, hidden_size: int) -> None:
+    if hidden_size and state is not None:
+        got = _shape(state) or np.shape(state)
+        if tuple(got) != (rows, hidden_size):
+            raise ValueError(f"state has shape {tuple(got)}, expected ({rows}, {hidden_size}): the memory returned by the "
+                             "previous predict for these rows, or None")
+        if not _all_finite(state):
+            raise ValueError("state holds NaN or infinite values")
+    for name, value in (("episode_start", episode_start), ("deterministic", deterministic)):
+        if value is None or isinstance(value, (bool, np.bool_)) or (name == "deterministic" and isinstance(value, int)):
+            continue
+        got = _shape(value) if _shape(value) is not None else np.shape(value)
+        if tuple(got) != (rows,):
+            raise ValueError(f"{name} has shape {tuple(got)}, expected ({rows},): one flag per row")
 
 
 class HeuristicAttentionExtractor(BaseFeaturesExtractor):
@@ -304,7 +409,10 @@ class SACHAPolicy(BasePolicy):
         deterministic: bool | np.ndarray = False,
     ) -> tuple[np.ndarray, np.ndarray | None]:
         """One action per row; ``state`` is the (rows, H) memory, zeroed where ``episode_start`` is set;
-        ``deterministic`` may be a (rows,) bool array (argmax on its True rows, samples elsewhere)."""
+        ``deterministic`` may be a (rows,) bool array (argmax on its True rows, samples elsewhere). ValueError
+        saying what differs when the observation does not fit the policy's observation space."""
+        check_observation(observation, tuple(self.observation_space["fov"].shape), state, episode_start, self.hidden_size,
+                          deterministic)
         logits, next_state = self.action_logits(observation, state, episode_start)
         return self.select(logits, deterministic).cpu().numpy(), next_state
 
@@ -314,7 +422,10 @@ class SACHAPolicy(BasePolicy):
         state: np.ndarray | None = None,
         episode_start: np.ndarray | None = None,
     ) -> tuple[th.Tensor, np.ndarray | None]:
-        """(rows, 5) action logits (no gradient) and the next memory, with ``state`` handled as in :meth:`predict`."""
+        """(rows, 5) action logits (no gradient) and the next memory, with ``state`` handled as in :meth:`predict`.
+
+        The observation is checked against the policy's observation space first (:func:`check_observation`)."""
+        check_observation(observation, tuple(self.observation_space["fov"].shape), state, episode_start, self.hidden_size)
         self.set_training_mode(False)
         obs = to_observation(observation, self.device)
         rows = obs.fov.shape[0]

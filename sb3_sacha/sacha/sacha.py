@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import io
+import math
+import numbers
 import pathlib
 from typing import Any, ClassVar, TypeVar
 
@@ -80,6 +82,69 @@ def same_row_observation(stored: spaces.Space, given: spaces.Space) -> bool:
     return all(stored[key].shape == given[key].shape and stored[key].dtype == given[key].dtype for key in stored.spaces)
 
 
+def _heuristic_norm_of(env: Any) -> str | None:
+    """The heuristic normalisation of a MAPF VecEnv's instances (None when it cannot tell)."""
+    if env is None:
+        return None
+    try:
+        values = env.get_attr("heuristic_norm", [0])
+    except Exception:  # noqa: BLE001 - an env without the attribute records nothing
+        return None
+    value = values[0] if values else None
+    return value if isinstance(value, str) else None
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
+def _is_real(value: Any) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(float(value))
+
+
+def check_arguments(
+    learning_rate: Any, buffer_size: Any, learning_starts: Any, batch_size: Any, tau: Any, gamma: Any, train_freq: Any,
+    gradient_steps: Any, ent_coef: Any, target_entropy: Any, target_update_interval: Any, n_steps: Any,
+    greedy_rollouts: Any, stats_window_size: Any,
+) -> None:
+    """ValueError (one line naming the argument and its value) for a SACHA argument outside its range."""
+
+    def fail(name: str, what: str, value: Any) -> None:
+        raise ValueError(f"SACHA: {name} must be {what}, got {value!r}")
+
+    if not callable(learning_rate) and not (_is_real(learning_rate) and learning_rate > 0):
+        fail("learning_rate", "a positive finite number or a schedule", learning_rate)
+    for name, value, low in (("buffer_size", buffer_size, 1), ("learning_starts", learning_starts, 0),
+                             ("batch_size", batch_size, 1), ("target_update_interval", target_update_interval, 1),
+                             ("n_steps", n_steps, 1), ("stats_window_size", stats_window_size, 1)):
+        if not _is_int(value) or value < low:
+            fail(name, f"an integer >= {low}", value)
+    if not _is_int(gradient_steps) or not (gradient_steps >= 1 or gradient_steps == -1):
+        fail("gradient_steps", "an integer >= 1 (or -1: as many as environment steps)", gradient_steps)
+    if not _is_real(tau) or not 0.0 < tau <= 1.0:
+        fail("tau", "a number in (0, 1]", tau)
+    if not _is_real(gamma) or not 0.0 <= gamma <= 1.0:
+        fail("gamma", "a number in [0, 1]", gamma)
+    if not _is_real(greedy_rollouts) or not 0.0 <= greedy_rollouts <= 1.0:
+        fail("greedy_rollouts", "a number in [0, 1]", greedy_rollouts)
+    frequency = train_freq[0] if isinstance(train_freq, (tuple, list)) else train_freq
+    unit_ok = not isinstance(train_freq, (tuple, list)) or (len(train_freq) == 2 and train_freq[1] in ("step", "episode"))
+    if not _is_int(frequency) or frequency < 1 or not unit_ok:
+        fail("train_freq", "an integer >= 1 or (n, 'step' | 'episode')", train_freq)
+    if isinstance(ent_coef, str):
+        init = ent_coef[len("auto_"):] if ent_coef.startswith("auto_") else "1.0" if ent_coef == "auto" else None
+        try:
+            valid = init is not None and math.isfinite(float(init)) and float(init) > 0
+        except ValueError:
+            valid = False
+        if not valid:
+            fail("ent_coef", "a positive number, 'auto' or 'auto_<positive initial value>'", ent_coef)
+    elif not _is_real(ent_coef) or ent_coef <= 0:
+        fail("ent_coef", "a positive number, 'auto' or 'auto_<positive initial value>'", ent_coef)
+    if not callable(target_entropy) and target_entropy != "auto" and not _is_real(target_entropy):
+        fail("target_entropy", "'auto', a finite number or a schedule", target_entropy)
+
+
 def with_episode_metrics(callback: MaybeCallback) -> list[BaseCallback]:
     """``callback`` (None, a callback, a callable or a list) plus an EpisodeMetricsCallback unless it has one."""
     if callback is None:
@@ -149,6 +214,7 @@ class SACHA(OffPolicyAlgorithm):
     pretrain_timesteps: int = 0  # agent-steps of planner warm start (pretrain)
     pretrain_total: int = 0  # agent-steps over which the warm start's expert share anneals
     pretrain_settings: dict[str, Any] | None = None
+    heuristic_norm: str | None = None  # the training env's heuristic normalisation (None: not recorded)
 
     def __init__(
         self,
@@ -182,8 +248,8 @@ class SACHA(OffPolicyAlgorithm):
             raise ValueError(f"actor_loss must be one of {ACTOR_LOSSES}, got {actor_loss!r}")
         if actor_neighbor_actions not in ACTOR_NEIGHBOR_ACTIONS:
             raise ValueError(f"actor_neighbor_actions must be one of {ACTOR_NEIGHBOR_ACTIONS}, got {actor_neighbor_actions!r}")
-        if not 0.0 <= greedy_rollouts <= 1.0:
-            raise ValueError(f"greedy_rollouts must be in [0, 1], got {greedy_rollouts!r}")
+        check_arguments(learning_rate, buffer_size, learning_starts, batch_size, tau, gamma, train_freq, gradient_steps,
+                        ent_coef, target_entropy, target_update_interval, n_steps, greedy_rollouts, stats_window_size)
         super().__init__(
             policy,
             as_agent_vec_env(env),
@@ -218,6 +284,7 @@ class SACHA(OffPolicyAlgorithm):
         self.log_ent_coef: th.Tensor | None = None
         self.ent_coef_optimizer: th.optim.Optimizer | None = None
         self._last_hidden: np.ndarray | None = None
+        self.heuristic_norm = _heuristic_norm_of(self.env)  # saved with the model, checked by load and the CLI tools
         if _init_setup_model:
             self._setup_model()
 
@@ -420,17 +487,58 @@ class SACHA(OffPolicyAlgorithm):
     @classmethod
     def load(cls: type[SelfSACHA], path: str | pathlib.Path | io.BufferedIOBase, env: GymEnv | str | None = None,
              device: th.device | str = "auto", custom_objects: dict[str, Any] | None = None, print_system_info: bool = False,
-             force_reset: bool = True, **kwargs: Any) -> SelfSACHA:
-        """SB3's ``load``; ``env`` may have another number of agent rows than the training env (the row spaces'
-        index bounds depend on it), as long as the observation itself (``fov``: K slots of L x L) is the same."""
+             force_reset: bool = True, trusted: bool = False, **kwargs: Any) -> SelfSACHA:
+        """SB3's ``load``, by default without running any code stored in the file.
+
+        :param path: the model zip (``.zip`` is added when the path without it does not exist, as in SB3) or a file
+            object.
+        :param env: an environment to run the model on; it may have another number of agent rows than the training
+            env (the row spaces' index bounds depend on it), as long as the observation itself (``fov``: K slots of
+            L x L) is the same, and the heuristic normalisation the model records.
+        :param trusted: False (default): the safe path of :mod:`sb3_sacha.sacha.safe_load` -- the pickled fields of
+            the zip's ``data`` are rebuilt from safe descriptions, never unpickled, and a field that cannot be is
+            refused (:class:`~sb3_sacha.sacha.safe_load.UnsafeModelError`); the weights are read with
+            ``torch.load(weights_only=True)``. True: SB3's own load, which unpickles ``data`` and so runs whatever
+            code it holds: only for files you trust.
+        :param custom_objects: values that replace fields of ``data`` (never read from the file), as in SB3.
+        :param kwargs: attributes set on the loaded model, as in SB3; on the safe path their fields are not read from
+            the file either (rl-zoo's ``-i`` passes the config's ``learning_rate`` this way).
+        Other parameters as in SB3's ``load``. Errors about the file are a
+        :class:`~sb3_sacha.sacha.safe_load.ModelFileError` (a ``ValueError``; ``ModelNotFoundError`` is also a
+        ``FileNotFoundError``) with a one-line message naming it.
+        """
+        from sb3_sacha.sacha import safe_load
+
+        source, label = safe_load.open_model(path)
+        raw = safe_load.read_data(source, label)
+
+        def reader() -> Any:
+            return io.BytesIO(source.getvalue()) if isinstance(source, io.BytesIO) else source
+
+        if trusted:
+            objects = dict(custom_objects or {})
+            stored = None
+            if env is not None and "observation_space" not in objects:
+                data, _, _ = load_from_zip_file(reader(), device="cpu", custom_objects=objects)
+                stored = (data or {}).get("observation_space")
+        else:  # keyword arguments replace their fields after loading (as in SB3): those are not read from the file
+            given = {key: value for key, value in kwargs.items() if key in raw}
+            objects = safe_load.safe_custom_objects(raw, label, {**given, **(custom_objects or {})})
+            stored = objects.get("observation_space")
+        trained_norm = objects.get("heuristic_norm", raw.get("heuristic_norm"))
         if env is not None:
             env = as_agent_vec_env(env)
-            data, _, _ = load_from_zip_file(path, device="cpu", custom_objects=custom_objects)
-            stored = (data or {}).get("observation_space")
             if stored is not None and same_row_observation(stored, env.observation_space):
-                custom_objects = {**(custom_objects or {}), "observation_space": env.observation_space}
-        return super().load(path, env=env, device=device, custom_objects=custom_objects,  # type: ignore[return-value]
-                            print_system_info=print_system_info, force_reset=force_reset, **kwargs)
+                objects["observation_space"] = env.observation_space
+            given_norm = _heuristic_norm_of(env)
+            if trained_norm is not None and given_norm is not None and trained_norm != given_norm:
+                raise ValueError(f"{label}: the model was trained with heuristic_norm={trained_norm!r}, the environment "
+                                 f"uses {given_norm!r}")
+        model = super().load(reader(), env=env, device=device, custom_objects=objects,
+                             print_system_info=print_system_info, force_reset=force_reset, **kwargs)
+        if "heuristic_norm" not in raw:  # saved before models recorded it: unknown, not checked
+            model.heuristic_norm = None
+        return model  # type: ignore[return-value]
 
     def set_env(self, env: GymEnv | str, force_reset: bool = True) -> None:
         super().set_env(as_agent_vec_env(env), force_reset)
