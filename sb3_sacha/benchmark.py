@@ -8,6 +8,7 @@ of the map. Success rate and average step per agent are judged from the recorded
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import sys
 import time
@@ -15,18 +16,21 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from sb3_sacha.cli import OneLineParser
 from sb3_sacha.envs.config import DEFAULT_VERTEX_CONFLICTS, HEURISTIC_NORMS, VERTEX_CONFLICT_RULES
 from sb3_sacha.envs.maps import MAPS_PATH_ENV, SCEN_PATH_ENV, find_scen_files, read_scen, search_dirs
-from sb3_sacha.evaluation.atomic import atomic_dir, atomic_file
+from sb3_sacha.evaluation.atomic import OutputError, atomic_file, check_writable, keep_in_temp
 from sb3_sacha.evaluation.paper import PAPER_AGENTS, PAPER_MAPS, paper_max_steps
 from sb3_sacha.evaluation.policies import SHIELDS, PolicySource, execution_mode_default, resolve_policy
 from sb3_sacha.evaluation.report import format_table, plot_results, require_matplotlib
-from sb3_sacha.evaluation.runner import EnvSettings, Setting, run_settings
-from sb3_sacha.evaluation.solutions import solution_filename, write_json_atomic
+from sb3_sacha.evaluation.runner import EnvSettings, Setting, check_settings, run_settings
+from sb3_sacha.evaluation.solutions import solution_filename
 
-__all__ = ["build_parser", "main", "plan_settings"]
+__all__ = ["build_parser", "main", "plan_settings", "progress_path"]
 
 EXIT_BAD_INPUT = 2
+EXIT_OUTPUT_KEPT = 1  # an output could not be written where asked; its content was kept in a temporary file
+EXIT_INTERRUPTED = 130
 
 
 class BadInput(ValueError):
@@ -44,16 +48,18 @@ def _positive_int(text: str) -> int:
 
 
 def _int_list(text: str) -> list[int]:
-    return [_positive_int(part) for part in text.split(",") if part.strip()]
+    """Comma-separated positive integers, duplicates dropped (``4,4`` is one setting)."""
+    return list(dict.fromkeys(_positive_int(part) for part in text.split(",") if part.strip()))
 
 
 def _name_list(text: str) -> list[str]:
+    """Comma-separated map names without ``.map``, duplicates dropped (``m,m.map`` is one map)."""
     names = [part.strip() for part in text.split(",") if part.strip()]
-    return [name[: -len(".map")] if name.endswith(".map") else name for name in names]
+    return list(dict.fromkeys(name[: -len(".map")] if name.endswith(".map") else name for name in names))
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="sb3-sacha benchmark", description=__doc__.splitlines()[0],
+    parser = OneLineParser(prog="sb3-sacha benchmark", description=__doc__.splitlines()[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--policy", help="a SACHA / SACHA(C) model zip, or a baseline name (greedy, pibt)")
     parser.add_argument("--maps-dir", type=Path,
@@ -75,7 +81,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--markdown", type=Path, metavar="FILE.md", help="write the results table as markdown")
     parser.add_argument("--figure", type=Path, metavar="FILE.png", help="success-rate figure like the paper's Fig. 2")
     parser.add_argument("--workers", type=_positive_int, default=1, help="processes, settings split among them (default: 1)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of stochastic policies and tie breaks (default: 0)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of stochastic policies and tie breaks; each setting derives "
+                        "its own from it and from its map and agents (default: 0)")
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument("--deterministic", dest="deterministic", action="store_true", default=None,
                       help="a model takes its most probable actions (the argmax)")
@@ -90,6 +97,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="who enters a cell several agents move into (docs/environment.md; default: %(default)s)")
     parser.add_argument("--from-json", type=Path, nargs="+", metavar="FILE",
                         help="run nothing: report the results of earlier --out files (table, --markdown, --figure)")
+    parser.add_argument("--resume", action="store_true",
+                        help="skip the settings an interrupted or failed run with the same --out finished (kept in "
+                        "FILE.progress.jsonl next to --out)")
     parser.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     return parser
 
@@ -126,50 +136,185 @@ def _find_scens(name: str, scen_dir: Path | None, count: int, n_agents: int, lab
     return chosen
 
 
-def plan_settings(args: argparse.Namespace) -> list[Setting]:
-    """Every (map, agents) setting of the run, with its files; BadInput naming the first missing or short file."""
+def plan_settings(args: argparse.Namespace, check_files: bool = True) -> list[Setting]:
+    """Every distinct (map, agents) setting of the run, with its files, in the order of the protocol.
+
+    Maps and scenario files are found, and with ``check_files`` every map parsed and every instance validated
+    (:func:`~sb3_sacha.evaluation.runner.check_settings`), so that a bad file of the last map stops the run before
+    the first episode; BadInput names the first bad file.
+    """
     if not args.maps or not args.agents:
         raise BadInput("--maps and --agents need at least one value each")
-    settings = []
-    for name in args.maps:
+    settings: list[Setting] = []
+    seen_maps: dict[Path, str] = {}
+    for name in dict.fromkeys(args.maps):
         map_path = _find_map(name, args.maps_dir)
+        if map_path.resolve() in seen_maps:
+            raise BadInput(f"--maps names {map_path} twice ({seen_maps[map_path.resolve()]!r} and {name!r})")
+        seen_maps[map_path.resolve()] = name
         scens = _find_scens(name, args.scen_dir, args.scen_files, max(args.agents), args.scen_label)
         max_steps = args.max_steps or paper_max_steps(name)
-        for n in args.agents:
+        for n in dict.fromkeys(args.agents):
             settings.append(Setting(name, map_path, n, scens, max_steps, index=len(settings)))
+    if check_files:
+        try:
+            check_settings(settings)
+        except (ValueError, OSError) as error:
+            raise BadInput(str(error).splitlines()[0]) from None
     return settings
 
 
-def _check_output(path: Path | None, option: str) -> None:
-    if path is not None and path.is_dir():
-        raise BadInput(f"{option} {path} is a folder, expected a file name")
+def _check_outputs(args: argparse.Namespace) -> None:
+    """Every output can be written now (checked before the first episode, not after the last)."""
+    for path, option in ((args.out, "--out"), (args.markdown, "--markdown"), (args.figure, "--figure")):
+        if path is not None:
+            check_writable(path, option)
+    if args.save_paths is not None:
+        check_writable(args.save_paths, "--save-paths", folder=True)
 
 
-# ------------------------------------------------------------------ outputs (written only once everything ran)
-def _write_solutions(target: Path, solutions: list[dict[str, Any]]) -> None:
-    """Write every solution into a staging folder next to ``target``, then move them into place."""
-    with atomic_dir(target) as staging:
-        for solution in solutions:
-            name = solution_filename(solution["scen"], solution["n_agents"])
-            (staging / name).write_text(json.dumps(solution, separators=(",", ":")) + "\n")
+# ------------------------------------------------------------------ finished settings, kept as they complete
+def progress_path(out: Path) -> Path:
+    """The JSON-lines file next to ``--out`` that keeps each finished setting: ``results.json`` ->
+    ``results.progress.jsonl``."""
+    return out.with_name(f"{out.stem if out.suffix == '.json' else out.name}.progress.jsonl")
 
 
-def _write_text_atomic(path: Path, text: str) -> None:
-    with atomic_file(path) as temporary:
-        temporary.write_text(text)
+def _file_digest(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()[:16]
 
 
-def _write_figure(path: Path, results: dict[str, list[dict[str, Any]]]) -> None:
-    with atomic_file(path if path.suffix else path.with_suffix(".png")) as temporary:
-        plot_results(results, temporary)
+def _run_identity(args: argparse.Namespace, source: PolicySource) -> dict[str, Any]:
+    """What decides a setting's results besides the setting: two runs with the same identity give the same rows."""
+    return {
+        "policy": args.policy, "policy_sha256": _file_digest(Path(source.spec)) if source.kind == "model" else None,
+        "shield": args.shield, "scen_files": args.scen_files, "scen_label": args.scen_label, "max_steps": args.max_steps,
+        "seed": args.seed, "deterministic": args.deterministic, "fov_size": args.fov_size,
+        "num_neighbors": args.num_neighbors, "heuristic_norm": args.heuristic_norm,
+        "vertex_conflicts": args.vertex_conflicts, "maps_dir": str(args.maps_dir) if args.maps_dir else None,
+        "scen_dir": str(args.scen_dir) if args.scen_dir else None,
+        "save_paths": str(args.save_paths) if args.save_paths else None,
+    }
 
 
-def _report(args: argparse.Namespace, results: dict[str, list[dict[str, Any]]]) -> None:
+def _read_progress(path: Path) -> tuple[dict[str, Any] | None, dict[tuple[str, int], dict[str, Any]]]:
+    """(the run identity, {(map, n_agents): row}) of a progress file; an unfinished last line is ignored."""
+    lines = path.read_text().splitlines()
+    identity, rows = None, {}
+    for number, line in enumerate(lines, start=1):
+        try:
+            record = json.loads(line)
+            if number == 1:
+                identity = record["run"]
+            else:
+                rows[record["row"]["map"], int(record["row"]["n_agents"])] = record["row"]
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as error:
+            if number == len(lines) and number > 1:  # cut short by an interruption while it was being written
+                break
+            raise BadInput(f"{path}:{number}: not a benchmark progress line ({type(error).__name__}); delete the "
+                           "file to start afresh") from None
+    return identity, rows
+
+
+class _Progress:
+    """Keeps every finished setting at once: its row appended to the progress file, its solutions in --save-paths."""
+
+    def __init__(self, path: Path | None, identity: dict[str, Any], save_paths: Path | None, quiet: bool,
+                 kept: dict[tuple[str, int], dict[str, Any]]) -> None:
+        self.path, self.save_paths, self.quiet = path, save_paths, quiet
+        self.rows: dict[tuple[str, int], dict[str, Any]] = dict(kept)
+        self.failed: str | None = None
+        if path is not None and not path.is_file():  # a resumed run appends to its file
+            self._write({"run": identity}, "w")
+
+    def _write(self, record: dict[str, Any], mode: str = "a") -> None:
+        if self.path is None or self.failed:
+            return
+        try:
+            with self.path.open(mode) as handle:
+                handle.write(json.dumps(record, separators=(",", ":")) + "\n")
+        except OSError as error:
+            self.failed = f"cannot write {self.path}: {error.strerror or error}"
+            print(f"sb3-sacha benchmark: warning: {self.failed}; finished settings are kept in memory only",
+                  file=sys.stderr)
+
+    def __call__(self, row: dict[str, Any]) -> None:
+        solutions = row.pop("solutions", [])
+        if self.save_paths is not None:
+            for solution in solutions:
+                name = solution_filename(solution["scen"], solution["n_agents"])
+                try:
+                    with atomic_file(self.save_paths / name) as temporary:
+                        temporary.write_text(json.dumps(solution, separators=(",", ":")) + "\n")
+                except OutputError as error:
+                    print(f"sb3-sacha benchmark: warning: --save-paths: {error}", file=sys.stderr)
+        self.rows[row["map"], row["n_agents"]] = row
+        self._write({"row": row})
+        if not self.quiet:
+            print(f"{row['map']:>24} {row['n_agents']:>3} agents: success {100 * row['success_rate']:5.1f}%, "
+                  f"avg step {row['avg_step']:7.2f}, {row['runtime_s']:.3f} s/instance", file=sys.stderr, flush=True)
+
+
+def _resume(args: argparse.Namespace, identity: dict[str, Any],
+            settings: list[Setting]) -> dict[tuple[str, int], dict[str, Any]]:
+    """The rows of ``settings`` that the progress file next to --out already holds (with --resume); BadInput when a
+    progress file exists without --resume, or holds another run's results."""
+    if args.out is None:
+        if args.resume:
+            raise BadInput("--resume needs --out: the finished settings are kept next to it")
+        return {}
+    path = progress_path(args.out)
+    if not path.is_file():
+        if args.resume and not args.quiet:
+            print(f"sb3-sacha benchmark: nothing to resume ({path} not found); running every setting", file=sys.stderr)
+        return {}
+    stored, rows = _read_progress(path)
+    if not args.resume:
+        raise BadInput(f"{path} holds {len(rows)} finished setting(s) of an earlier run: pass --resume to continue it, "
+                       "or delete the file to start afresh")
+    if stored != identity:
+        differing = [key for key in identity if (stored or {}).get(key) != identity[key]]
+        key = differing[0] if differing else "run"
+        raise BadInput(f"--resume: {path} holds another run's results ({key} {(stored or {}).get(key)!r} there, "
+                       f"{identity.get(key)!r} now); delete it to start afresh")
+    kept = {}
+    for setting in settings:
+        row = rows.get((setting.map_name, setting.n_agents))
+        if row is not None and row.get("scen_files") == [p.name for p in setting.scen_paths] \
+                and row.get("max_steps") == setting.max_steps:
+            kept[setting.map_name, setting.n_agents] = row
+    return kept
+
+
+# ------------------------------------------------------------------ final outputs (each kept elsewhere if it fails)
+def _write_or_keep(option: str, path: Path, write: Any) -> bool:
+    """``write(target)`` through a temporary file renamed to ``path``; on failure into a temporary file whose path is
+    printed in one line. True when ``path`` was written."""
+    try:
+        with atomic_file(path) as temporary:
+            write(temporary)
+        return True
+    except OSError as error:
+        kept = keep_in_temp(write, path, prefix="sb3-sacha-benchmark-")
+        print(f"sb3-sacha benchmark: error: {option}: {error}; kept in {kept}", file=sys.stderr)
+        return False
+
+
+def _report(args: argparse.Namespace, results: dict[str, list[dict[str, Any]]]) -> bool:
+    """Print the table and write --markdown / --figure; False when one of them had to be kept elsewhere."""
     print(format_table(results), end="")
+    written = True
     if args.markdown is not None:
-        _write_text_atomic(args.markdown, format_table(results, markdown=True))
+        text = format_table(results, markdown=True)
+        written &= _write_or_keep("--markdown", args.markdown, lambda target: target.write_text(text))
     if args.figure is not None:
-        _write_figure(args.figure, results)
+        figure = args.figure if args.figure.suffix else args.figure.with_suffix(".png")
+        written &= _write_or_keep("--figure", figure, lambda target: plot_results(results, target))
+    return written
 
 
 def _load_results(paths: Sequence[Path]) -> dict[str, list[dict[str, Any]]]:
@@ -186,60 +331,84 @@ def _load_results(paths: Sequence[Path]) -> dict[str, list[dict[str, Any]]]:
     return results
 
 
-def _progress(quiet: bool):
-    def show(row: dict[str, Any]) -> None:
-        if not quiet:
-            print(f"{row['map']:>24} {row['n_agents']:>3} agents: success {100 * row['success_rate']:5.1f}%, "
-                  f"avg step {row['avg_step']:7.2f}, {row['runtime_s']:.3f} s/instance", file=sys.stderr, flush=True)
-    return show
+def _report_only(args: argparse.Namespace) -> int:
+    """``--from-json``: the table of earlier runs, --markdown and --figure; nothing runs."""
+    if args.out or args.save_paths or args.resume:
+        raise BadInput("--from-json only reports: --out, --save-paths and --resume need a run")
+    for path, option in ((args.markdown, "--markdown"), (args.figure, "--figure")):
+        if path is not None:
+            check_writable(path, option)
+    if args.figure is not None:
+        require_matplotlib()
+    results = _load_results(args.from_json)
+    return 0 if _report(args, results) else EXIT_OUTPUT_KEPT
 
 
 def _run(args: argparse.Namespace) -> int:
     if args.from_json:
-        if args.out or args.save_paths:
-            raise BadInput("--from-json only reports: --out and --save-paths need a run")
-        if args.figure is not None:
-            require_matplotlib()
-        _report(args, _load_results(args.from_json))
-        return 0
+        return _report_only(args)
     if not args.policy:
         raise BadInput("--policy is required (a model zip or a baseline name)")
-    for path, option in ((args.out, "--out"), (args.markdown, "--markdown"), (args.figure, "--figure")):
-        _check_output(path, option)
-    if args.save_paths is not None and args.save_paths.exists() and not args.save_paths.is_dir():
-        raise BadInput(f"--save-paths {args.save_paths} exists and is not a folder")
+    # everything is checked before the first episode: outputs, files, instances, the model against the environment
+    _check_outputs(args)
     if args.figure is not None:
         require_matplotlib()
-    settings = plan_settings(args)
     env_settings = EnvSettings(args.fov_size, args.num_neighbors, args.heuristic_norm, args.vertex_conflicts)
-    source: PolicySource = resolve_policy(args.policy, args.shield, args.fov_size, args.num_neighbors)
+    settings = plan_settings(args)
+    source: PolicySource = resolve_policy(args.policy, args.shield, args.fov_size, args.num_neighbors,
+                                          heuristic_norm=args.heuristic_norm)
     if args.deterministic is None:  # models sample by default, baselines break their ties by the seeded rule
         args.deterministic = execution_mode_default(source)
+    identity = _run_identity(args, source)
+    kept = _resume(args, identity, settings)
+    todo = [setting for setting in settings if (setting.map_name, setting.n_agents) not in kept]
+    if kept and not args.quiet:
+        print(f"sb3-sacha benchmark: resuming: {len(kept)} finished setting(s) kept, {len(todo)} to run", file=sys.stderr)
+    progress_file = progress_path(args.out) if args.out is not None else None
+    progress = _Progress(progress_file, identity, args.save_paths, args.quiet, kept)
     began = time.perf_counter()
-    rows = run_settings(settings, source, env_settings, args.seed, args.deterministic, args.save_paths is not None,
-                        args.workers, _progress(args.quiet))
-    solutions = [solution for row in rows for solution in row.pop("solutions", [])]
+    try:
+        run_settings(todo, source, env_settings, args.seed, args.deterministic, args.save_paths is not None,
+                     args.workers, progress)
+    except KeyboardInterrupt:
+        where = f"kept in {progress_file}; run the same command with --resume" if progress_file else "lost (no --out)"
+        print(f"sb3-sacha benchmark: interrupted: {len(progress.rows)} finished setting(s) {where}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except (ValueError, OSError) as error:
+        if progress_file is not None and progress.rows:
+            raise BadInput(f"{str(error).splitlines()[0]} ({len(progress.rows)} finished setting(s) kept in "
+                           f"{progress_file}; fix it and run again with --resume)") from None
+        raise
+    rows = [progress.rows[setting.map_name, setting.n_agents] for setting in settings]
     config = {
         "policy": args.policy, "label": source.label, "kind": source.kind, "shield": args.shield,
         "maps": list(args.maps), "agents": list(args.agents), "scen_files": args.scen_files, "scen_label": args.scen_label,
         "max_steps": {name: args.max_steps or paper_max_steps(name) for name in args.maps},
-        "seed": args.seed, "deterministic": args.deterministic, "workers": args.workers,
+        "seed": args.seed, "seeding": "setting", "deterministic": args.deterministic, "workers": args.workers,
         "maps_dir": str(args.maps_dir) if args.maps_dir else None, "scen_dir": str(args.scen_dir) if args.scen_dir else None,
         "data_dirs": {"maps": sorted({str(s.map_path.resolve().parent) for s in settings}),
                       "scen": sorted({str(p.resolve().parent) for s in settings for p in s.scen_paths})},
         "fov_size": args.fov_size, "num_neighbors": args.num_neighbors, "heuristic_norm": args.heuristic_norm,
-        "vertex_conflicts": args.vertex_conflicts, "wall_s": time.perf_counter() - began, "version": _version(),
+        "vertex_conflicts": args.vertex_conflicts, "wall_s": time.perf_counter() - began, "resumed": len(kept),
+        "version": _version(),
     }
-    if args.save_paths is not None:
-        _write_solutions(args.save_paths, solutions)
+    written = True
     if args.out is not None:
-        write_json_atomic(args.out, {"results": rows, "config": config}, indent=1)
-    _report(args, {source.label: rows})
+        document = {"results": rows, "config": config}
+        written = _write_or_keep("--out", args.out, lambda target: _write_results(target, document))
+        if written and progress_file is not None and progress.failed is None:
+            progress_file.unlink(missing_ok=True)
+    written &= _report(args, {source.label: rows})
     bad = sum(row["violations"] + row["judge_mismatches"] for row in rows)
     if bad:
         print(f"warning: {bad} invalid or misjudged episode record(s); see 'violations' and 'judge_mismatches'",
               file=sys.stderr)
-    return 0
+    return 0 if written else EXIT_OUTPUT_KEPT
+
+
+def _write_results(target: Path, document: dict[str, Any]) -> None:
+    """The --out JSON (one row per setting and the config) into ``target``."""
+    target.write_text(json.dumps(document, indent=1) + "\n")
 
 
 def _version() -> str:
@@ -253,7 +422,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return _run(args)
-    except (BadInput, ValueError, FileNotFoundError, ImportError) as error:
+    except (BadInput, ValueError, OSError, ImportError) as error:
         message = str(error).splitlines()[0] if str(error) else type(error).__name__
         print(f"sb3-sacha benchmark: error: {message}", file=sys.stderr)
         return EXIT_BAD_INPUT

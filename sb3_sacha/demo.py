@@ -12,6 +12,7 @@ instead, compares it with the greedy baseline on unseen instances, and draws the
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -21,14 +22,16 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_sacha.baselines import GreedyPolicy
+from sb3_sacha.cli import OneLineParser
 from sb3_sacha.common.callbacks import TimeLimitCallback, finished_episodes
 from sb3_sacha.envs import AgentVecEnv, make_pomapf
 from sb3_sacha.envs.maps import MAPS_PATH_ENV, check_scen_matches_map, find_scen_files, load_map, read_scen, resolve_data_file
 from sb3_sacha.envs.pomapf import POMAPFEnv
 from sb3_sacha.envs.rendering import render_ansi, render_rgb, save_image
+from sb3_sacha.evaluation.atomic import check_writable, keep_in_temp
 from sb3_sacha.evaluation.paper import paper_max_steps
 from sb3_sacha.evaluation.policies import resolve_policy
-from sb3_sacha.evaluation.runner import Setting, run_setting
+from sb3_sacha.evaluation.runner import Setting, check_settings, run_setting
 
 #: seconds of training (after learning_starts) used to measure the speed that sizes the --minutes budget
 CALIBRATION_SECONDS = 20.0
@@ -42,6 +45,7 @@ DEMO_POLICIES: dict[str, tuple[str | None, str | None]] = {
     "greedy": ("greedy", None),
 }
 Policy = Any  # an object with SB3's predict(obs, state, episode_start, deterministic)
+EXIT_BAD_INPUT = 2
 
 
 def _positive(parser: argparse.ArgumentParser, args: argparse.Namespace, names: Sequence[str]) -> None:
@@ -53,19 +57,28 @@ def _positive(parser: argparse.ArgumentParser, args: argparse.Namespace, names: 
 
 def _check_writable(parser: argparse.ArgumentParser, option: str, path: Path) -> None:
     """Exit with a usage error now, not after the training, when ``path`` cannot be written."""
-    import os
-
     parent = path.parent if str(path.parent) else Path(".")
-    if path.is_dir():
-        parser.error(f"{option} {path}: is a folder, expected a file name")
-    if not parent.is_dir():
+    if not parent.exists():
         parser.error(f"{option} {path}: the folder {parent} does not exist")
-    if not os.access(parent, os.W_OK):
-        parser.error(f"{option} {path}: the folder {parent} is not writable")
+    try:
+        check_writable(path, option)
+    except ValueError as error:
+        parser.error(str(error))
+
+
+def _save_or_keep_picture(path: str, write: Callable[[Path], None], what: str) -> str:
+    """``write(path)``; if that fails, into a temporary file whose name is printed. The name written."""
+    try:
+        write(Path(path))
+        return path
+    except OSError as error:
+        kept = keep_in_temp(write, path, prefix="sb3-sacha-demo-")
+        print(f"could not write {path} ({error.strerror or error}); the {what} is saved in {kept}")
+        return str(kept)
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog="sb3-sacha demo", description=__doc__.splitlines()[0])
+    parser = OneLineParser(prog="sb3-sacha demo", description=__doc__.splitlines()[0])
     parser.add_argument("--train", action="store_true", help="train SACHA from scratch on small maps instead (minutes)")
     plan = parser.add_argument_group("planning demo (the default)")
     plan.add_argument("--model", default="sacha", help="a shipped model name (sacha, sacha_c) or a model zip (default: sacha)")
@@ -105,6 +118,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     for name, value in defaults.items():
         if getattr(args, name) is None:
             setattr(args, name, value)
+    _check_writable(parser, "--out", Path(args.out))
+    if args.train and args.policy == "sacha":
+        _check_writable(parser, "--curve", Path(args.curve))
     return args
 
 
@@ -119,10 +135,15 @@ def demo_setting(args: argparse.Namespace) -> Setting:
         raise ValueError(f"no scenario files for map {name!r}" + (f" in {args.scen_dir}" if args.scen_dir else ""))
     for path in scen_paths:
         scenario = read_scen(path)
-        check_scen_matches_map(scenario, grid)
+        try:
+            check_scen_matches_map(scenario, grid)
+        except ValueError as error:
+            raise ValueError(f"{path}: {error} ({map_path})") from None
         if scenario.n_agents < args.agents:
             raise ValueError(f"{path}: holds {scenario.n_agents} agents, fewer than the {args.agents} asked for")
-    return Setting(name, map_path, args.agents, tuple(scen_paths), args.max_steps or paper_max_steps(name))
+    setting = Setting(name, map_path, args.agents, tuple(scen_paths), args.max_steps or paper_max_steps(name))
+    check_settings([setting])  # every instance valid before the first episode
+    return setting
 
 
 def planning_demo(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
@@ -130,7 +151,7 @@ def planning_demo(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
     from sb3_sacha.render import render_episode
 
     setting = demo_setting(args)
-    model = resolve_policy(args.model)
+    model = resolve_policy(args.model, heuristic_norm="relative")
     mode = "argmax" if args.deterministic else f"sampled, seed {args.seed}"
     print(f"{setting.map_name}, {setting.n_agents} agents, {len(setting.scen_paths)} scenario files "
           f"({setting.scen_paths[0].parent}), {setting.max_steps} steps; SACHA = {args.model} ({mode})", flush=True)
@@ -145,10 +166,15 @@ def planning_demo(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
     scenario = read_scen(setting.scen_paths[0])
     n = setting.n_agents
     env = POMAPFEnv(load_map(setting.map_path), scenario.starts[:n], scenario.goals[:n], max_episode_steps=setting.max_steps)
-    drawn = render_episode(model, env, args.out, cell_size=args.cell_size, seed=args.seed,
-                           deterministic=args.deterministic)
+    drawn: dict[str, Any] = {}
+
+    def draw(target: Path) -> None:
+        drawn.update(render_episode(model, env, target, cell_size=args.cell_size, seed=args.seed,
+                                    deterministic=args.deterministic))
+
+    written = _save_or_keep_picture(args.out, draw, "picture")
     result = "solved" if drawn["metrics"]["success"] else "not solved"
-    print(f"\nwrote {drawn['out']}: SACHA on {setting.scen_paths[0].name} ({result} in {drawn['paths'].shape[1] - 1} steps)")
+    print(f"\nwrote {written}: SACHA on {setting.scen_paths[0].name} ({result} in {drawn['paths'].shape[1] - 1} steps)")
     return table
 
 
@@ -327,22 +353,45 @@ def training_demo(args: argparse.Namespace) -> list[dict[str, Any]]:
     print(f"\nfinal state of an episode of the {label} (A.. agents, a.. their goals, * agent on its goal, @ obstacle):")
     print(render_ansi(instance.grid, final, instance.goals))
     image = render_rgb(instance.grid, final, instance.goals, cell_size=args.cell_size, trails=trails)
-    save_image(args.out, image)
-    print(f"\nwrote {args.out} ({image.shape[1]}x{image.shape[0]} pixels)")
-    if save_learning_curve(args.curve, curve):
-        print(f"wrote {args.curve} (training success rate over agent-steps)")
+    written = _save_or_keep_picture(args.out, lambda target: save_image(target, image), "picture")
+    print(f"\nwrote {written} ({image.shape[1]}x{image.shape[0]} pixels)")
+    if curve:
+        written = _save_or_keep_picture(args.curve, lambda target: save_learning_curve(str(target), curve), "curve")
+        print(f"wrote {written} (training success rate over agent-steps)")
     return table[label]
 
 
+def check_training_demo(args: argparse.Namespace) -> None:
+    """What the training demo needs, checked before it trains: its environments (one is built and reset) and
+    matplotlib for the learning curve."""
+    make_venv(args, 1, args.seed).reset()
+    if args.policy == "sacha":
+        from sb3_sacha.evaluation.report import require_matplotlib
+
+        require_matplotlib()
+
+
+def _fail(error: BaseException) -> SystemExit:
+    message = str(error).splitlines()[0] if str(error) else type(error).__name__
+    print(f"sb3-sacha demo: error: {message}", file=sys.stderr)
+    return SystemExit(EXIT_BAD_INPUT)
+
+
 def main(argv: Sequence[str] | None = None) -> Any:
-    """Run the demo: the planning table (a dict label -> result row), or with ``--train`` the training demo's metrics."""
+    """Run the demo: the planning table (a dict label -> result row), or with ``--train`` the training demo's metrics.
+
+    Bad input ends it before any episode or training with one line on stderr and exit status 2."""
     args = parse_args(argv)
     if args.train:
+        try:
+            check_training_demo(args)
+        except (ValueError, OSError, ImportError) as error:
+            raise _fail(error) from None
         return training_demo(args)
     try:
         return planning_demo(args)
-    except (ValueError, FileNotFoundError) as error:
-        raise SystemExit(f"sb3-sacha demo: error: {error}") from None
+    except (ValueError, OSError, ImportError) as error:
+        raise _fail(error) from None
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ matching colours, their trails, and optionally one agent's field of view. From P
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 from collections.abc import Sequence
@@ -15,11 +16,12 @@ from typing import Any
 
 import numpy as np
 
+from sb3_sacha.cli import OneLineParser
 from sb3_sacha.envs.config import DEFAULT_VERTEX_CONFLICTS, HEURISTIC_NORMS, VERTEX_CONFLICT_RULES
 from sb3_sacha.envs.maps import load_map, read_scen
 from sb3_sacha.envs.pomapf import POMAPFEnv
 from sb3_sacha.envs.rendering import BACKGROUND, FOV_BACKGROUND, OBSTACLE, agent_colors, goal_colors, render_rgb
-from sb3_sacha.evaluation.atomic import atomic_file
+from sb3_sacha.evaluation.atomic import OutputError, atomic_file, check_writable, keep_in_temp
 from sb3_sacha.evaluation.paper import paper_max_steps
 from sb3_sacha.evaluation.policies import (
     SHIELDS,
@@ -33,6 +35,7 @@ __all__ = ["FORMATS", "episode_frames", "main", "render_episode", "run_episode",
 
 FORMATS = (".gif", ".png", ".svg")
 EXIT_BAD_INPUT = 2
+EXIT_OUTPUT_KEPT = 1  # the picture could not be written where asked and was kept in a temporary file
 _BAR = OBSTACLE  # colour of the time bar along the bottom edge of GIF frames
 
 
@@ -174,6 +177,8 @@ def render_episode(policy_or_name: Any, env: POMAPFEnv, out: str | os.PathLike, 
         raise ValueError(f"{out}: unknown picture format {out.suffix!r}; use one of {', '.join(FORMATS)}")
     if isinstance(cell_size, bool) or not isinstance(cell_size, (int, np.integer)) or cell_size < 1:
         raise ValueError(f"cell_size must be a positive integer, got {cell_size!r}")
+    if isinstance(fps, bool) or not isinstance(fps, (int, float, np.number)) or not math.isfinite(fps) or fps <= 0:
+        raise ValueError(f"fps must be a positive finite number, got {fps!r}")
     if fov_agent is not None and not 0 <= fov_agent < env.num_agents:
         raise ValueError(f"--fov agent {fov_agent} out of range for {env.num_agents} agents")
     paths, metrics = run_episode(policy_or_name, env, seed, deterministic, shield)
@@ -184,18 +189,48 @@ def render_episode(policy_or_name: Any, env: POMAPFEnv, out: str | os.PathLike, 
 
 
 # ------------------------------------------------------------------ command line
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
+def _agent_index(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an agent index (0, 1, ...), got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an agent index (0, 1, ...), got {text!r}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="sb3-sacha render", description=__doc__.splitlines()[0],
+    parser = OneLineParser(prog="sb3-sacha render", description=__doc__.splitlines()[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--policy", required=True, help="a SACHA / SACHA(C) model zip, or a baseline name")
     parser.add_argument("--map", required=True, help="a .map file, or a map name looked up in $SB3_SACHA_MAPS")
     parser.add_argument("--scen", help="a .scen file or name (default: a random instance on the map)")
-    parser.add_argument("--agents", type=int, help="number of agents (the first n of --scen; default all of it)")
+    parser.add_argument("--agents", type=_positive_int, help="number of agents (the first n of --scen; default all of it)")
     parser.add_argument("--out", type=Path, required=True, help="episode.gif, .png or .svg")
-    parser.add_argument("--max-steps", type=int, help="step limit (default: the paper's, 256; 512 on warehouse)")
-    parser.add_argument("--fov", type=int, metavar="AGENT", help="highlight this agent's field of view")
-    parser.add_argument("--cell-size", type=int, default=12, help="pixels per cell (default: 12)")
-    parser.add_argument("--fps", type=float, default=4.0, help="GIF frames per second (default: 4)")
+    parser.add_argument("--max-steps", type=_positive_int, help="step limit (default: the paper's, 256; 512 on warehouse)")
+    parser.add_argument("--fov", type=_agent_index, metavar="AGENT", help="highlight this agent's field of view")
+    parser.add_argument("--cell-size", type=_positive_int, default=12, help="pixels per cell (default: 12)")
+    parser.add_argument("--fps", type=_positive_float, default=4.0, help="GIF frames per second (default: 4)")
     parser.add_argument("--no-trails", dest="trails", action="store_false", help="do not draw the agents' trails")
     parser.add_argument("--shield", choices=SHIELDS, help="make the policy's actions collision-free with PIBT")
     parser.add_argument("--seed", type=int, default=0, help="seed of the random instance and stochastic policies (default: 0)")
@@ -204,8 +239,9 @@ def build_parser() -> argparse.ArgumentParser:
                       help="a model takes its most probable actions (the argmax)")
     mode.add_argument("--stochastic", dest="deterministic", action="store_false",
                       help="a model samples its actions, seeded by --seed (the default for models)")
-    parser.add_argument("--fov-size", type=int, default=9, help="field of view L, must match the model (default: 9)")
-    parser.add_argument("--num-neighbors", type=int, default=3, help="observation slots K, must match the model (default: 3)")
+    parser.add_argument("--fov-size", type=_positive_int, default=9, help="field of view L, must match the model (default: 9)")
+    parser.add_argument("--num-neighbors", type=_positive_int, default=3,
+                        help="observation slots K, must match the model (default: 3)")
     parser.add_argument("--heuristic-norm", choices=HEURISTIC_NORMS, default="relative",
                         help="heuristic channel normalisation of the model's training (default: relative)")
     parser.add_argument("--vertex-conflicts", choices=VERTEX_CONFLICT_RULES, default=DEFAULT_VERTEX_CONFLICTS,
@@ -219,8 +255,6 @@ def _make_env(args: argparse.Namespace) -> POMAPFEnv:
     max_steps = args.max_steps if args.max_steps is not None else paper_max_steps(name)
     settings = {"max_episode_steps": max_steps, "fov_size": args.fov_size, "num_neighbors": args.num_neighbors,
                 "heuristic_norm": args.heuristic_norm, "vertex_conflicts": args.vertex_conflicts}
-    if args.agents is not None and args.agents < 1:
-        raise ValueError(f"--agents must be positive, got {args.agents}")
     if args.scen is None:
         if args.agents is None:
             raise ValueError("--agents is required without --scen")
@@ -235,26 +269,57 @@ def _make_env(args: argparse.Namespace) -> POMAPFEnv:
     return POMAPFEnv(grid, scenario.starts[:n], scenario.goals[:n], **settings)
 
 
+def _save_or_keep(out: Path, result: dict[str, Any], env: POMAPFEnv, args: argparse.Namespace) -> Path | None:
+    """Write the picture of a finished episode to ``out``; if that fails, to a temporary file, whose path is printed."""
+    inst = env.instance
+    fov = None if args.fov is None else (int(args.fov), env.fov_size)
+    picture = (inst.grid, inst.goals, result["paths"], args.cell_size, args.trails, fov, args.fps)
+    try:
+        _save(out, *picture)
+        return None
+    except OSError as error:
+        kept = keep_in_temp(lambda target: _save(target, *picture), out, prefix="sb3-sacha-render-")
+        reason = error.reason if isinstance(error, OutputError) else error.strerror or str(error)
+        print(f"sb3-sacha render: error: cannot write {out}: {reason}; the picture is kept in {kept}", file=sys.stderr)
+        return kept
+
+
+def _prepare(args: argparse.Namespace) -> tuple[POMAPFEnv, PolicySource]:
+    """Everything checked before the episode runs: the picture's name and folder, the map, the instance, the policy
+    (a model against the environment's settings)."""
+    if args.out.suffix.lower() not in FORMATS:
+        raise ValueError(f"{args.out}: unknown picture format {args.out.suffix!r}; use one of {', '.join(FORMATS)}")
+    check_writable(args.out, "--out")
+    if args.out.suffix.lower() != ".svg":
+        try:
+            import PIL  # noqa: F401
+        except ImportError:
+            raise ImportError("rendering PNG or GIF needs pillow: pip install 'sb3-sacha[render]'") from None
+    env = _make_env(args)
+    if args.fov is not None and args.fov >= env.num_agents:
+        raise ValueError(f"--fov agent {args.fov} out of range for {env.num_agents} agents")
+    source = resolve_policy(args.policy, args.shield, args.fov_size, args.num_neighbors, heuristic_norm=args.heuristic_norm)
+    return env, source
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Render one episode; 0 on success, 2 (with one line on stderr) on bad input."""
+    """Render one episode; 0 on success, 2 (with one line on stderr) on bad input, 1 when the picture had to be kept
+    in a temporary file."""
     args = build_parser().parse_args(argv)
     try:
-        if args.out.suffix.lower() not in FORMATS:
-            raise ValueError(f"{args.out}: unknown picture format {args.out.suffix!r}; use one of {', '.join(FORMATS)}")
-        env = _make_env(args)
-        source = resolve_policy(args.policy, args.shield, args.fov_size, args.num_neighbors)
+        env, source = _prepare(args)
         if args.deterministic is None:
             args.deterministic = execution_mode_default(source)
-        result = render_episode(source, env, args.out, cell_size=args.cell_size, fov_agent=args.fov, trails=args.trails,
-                                seed=args.seed, deterministic=args.deterministic, fps=args.fps)
-    except (ValueError, FileNotFoundError, ImportError) as error:
+        paths, metrics = run_episode(source, env, args.seed, args.deterministic, args.shield)
+    except (ValueError, OSError, ImportError) as error:
         message = str(error).splitlines()[0] if str(error) else type(error).__name__
         print(f"sb3-sacha render: error: {message}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    metrics = result["metrics"]
-    print(f"wrote {result['out']}: {env.num_agents} agents, {metrics['steps']} steps, "
+    kept = _save_or_keep(args.out, {"paths": paths}, env, args)
+    where = kept if kept is not None else args.out
+    print(f"wrote {where}: {env.num_agents} agents, {metrics['steps']} steps, "
           f"{'success' if metrics['success'] else 'failure'}, average step {metrics['avg_step']:.2f}")
-    return 0
+    return 0 if kept is None else EXIT_OUTPUT_KEPT
 
 
 if __name__ == "__main__":

@@ -5,7 +5,15 @@ from sb3_sacha.evaluation.metrics import EpisodeMetrics, Violation, aggregate, j
 from sb3_sacha.evaluation.paper import PAPER_AGENTS, PAPER_MAPS, PAPER_METHODS, paper_avg_step, paper_max_steps
 from sb3_sacha.evaluation.policies import ActiveRowsModel, PolicySource, resolve_policy
 from sb3_sacha.evaluation.report import format_table, plot_results
-from sb3_sacha.evaluation.runner import EnvSettings, Setting, rollout, run_setting, run_settings
+from sb3_sacha.evaluation.runner import (
+    EnvSettings,
+    Setting,
+    check_settings,
+    rollout,
+    run_setting,
+    run_settings,
+    setting_seed,
+)
 from sb3_sacha.evaluation.solutions import make_solution, read_solution, solution_filename, trim_paths
 
 __all__ = [
@@ -19,6 +27,7 @@ __all__ = [
     "Setting",
     "Violation",
     "aggregate",
+    "check_settings",
     "format_table",
     "judge_paths",
     "make_solution",
@@ -31,6 +40,7 @@ __all__ = [
     "rollout",
     "run_setting",
     "run_settings",
+    "setting_seed",
     "solution_filename",
     "trim_paths",
     "validate_paths",

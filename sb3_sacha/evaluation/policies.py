@@ -26,6 +26,7 @@ __all__ = [
     "PolicySource",
     "Predictor",
     "baseline_names",
+    "check_heuristic_norm",
     "check_observation_space",
     "execution_mode_default",
     "pomapf_row_observation",
@@ -91,14 +92,29 @@ def check_observation_space(model_space: spaces.Space, fov_size: int, num_neighb
                          f"environment's ({_space_summary(expected)}; fov_size={fov_size}, num_neighbors={num_neighbors})")
 
 
-def load_model(path: Path) -> Any:
-    """Load a SACHA / SACHA(C) zip on the CPU; ValueError naming the file if it is not one."""
+def check_heuristic_norm(model: Any, heuristic_norm: str, source: str) -> None:
+    """ValueError when the model records the heuristic normalisation of its training and it is not ``heuristic_norm``.
+
+    Models saved before the record was kept (the shipped ones among them) carry none and are not checked.
+    """
+    trained = getattr(model, "heuristic_norm", None)
+    if trained is not None and trained != heuristic_norm:
+        raise ValueError(f"{source}: the model was trained with heuristic_norm={trained!r}, the environment uses "
+                         f"{heuristic_norm!r} (--heuristic-norm {trained})")
+
+
+def load_model(path: Path, trusted: bool = False) -> Any:
+    """Load a SACHA / SACHA(C) zip on the CPU by the safe path (no pickled code runs unless ``trusted``); ValueError
+    naming the file if it is not one."""
     from sb3_sacha.sacha import SACHA
+    from sb3_sacha.sacha.safe_load import ModelFileError
 
     if not zipfile.is_zipfile(path):
         raise ValueError(f"{path}: not an SB3 model zip")
     try:
-        return SACHA.load(path, device="cpu")
+        return SACHA.load(path, device="cpu", trusted=trusted)
+    except ModelFileError:
+        raise
     except Exception as error:  # noqa: BLE001 - any loading failure is reported with the file name
         raise ValueError(f"{path}: cannot load a SACHA model ({type(error).__name__}: {error})") from None
 
@@ -213,8 +229,10 @@ def execution_mode_default(source: PolicySource) -> bool:
     return source.kind != "model"
 
 
-def resolve_policy(spec: str, shield: str | None = None, fov_size: int = 9, num_neighbors: int = 3) -> PolicySource:
-    """``spec`` as a baseline name or a model file (loaded and checked); ValueError with a one-line reason."""
+def resolve_policy(spec: str, shield: str | None = None, fov_size: int = 9, num_neighbors: int = 3,
+                   heuristic_norm: str | None = None) -> PolicySource:
+    """``spec`` as a baseline name or a model file (loaded by the safe path and checked against the environment's
+    ``fov_size``, ``num_neighbors`` and, when given, ``heuristic_norm``); ValueError with a one-line reason."""
     if shield is not None and shield not in SHIELDS:
         raise ValueError(f"unknown shield {shield!r}; known: {', '.join(SHIELDS)}")
     names = baseline_names()
@@ -223,10 +241,15 @@ def resolve_policy(spec: str, shield: str | None = None, fov_size: int = 9, num_
     path = Path(os.path.expanduser(spec))
     if not path.is_file() and spec in PRETRAINED:
         path = pretrained_path(spec)
+    if path.is_dir():
+        raise ValueError(f"--policy {path}: is a folder, expected a model zip, a shipped model ({', '.join(PRETRAINED)}) "
+                         f"or a baseline ({', '.join(names)})")
     if not path.is_file():
         raise ValueError(f"unknown policy {spec!r}: not a model file, a shipped model ({', '.join(PRETRAINED)}) "
                          f"or a baseline ({', '.join(names)})")
     source = PolicySource(str(path), "model", shield)
     source.load()
     check_observation_space(source.model.observation_space, fov_size, num_neighbors, str(path))
+    if heuristic_norm is not None:
+        check_heuristic_norm(source.model, heuristic_norm, str(path))
     return source

@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import os
 import time
+import zlib
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,6 +19,8 @@ from typing import Any
 import numpy as np
 
 from sb3_sacha.envs.config import DEFAULT_VERTEX_CONFLICTS
+from sb3_sacha.envs.episodes import BatchedEpisodes
+from sb3_sacha.envs.instances import validate_instance
 from sb3_sacha.envs.maps import check_scen_matches_map, load_map, read_scen
 from sb3_sacha.envs.pomapf import POMAPFEnv
 from sb3_sacha.envs.vec_env import AgentVecEnv
@@ -26,7 +29,8 @@ from sb3_sacha.evaluation.paper import paper_avg_step
 from sb3_sacha.evaluation.policies import PolicySource
 from sb3_sacha.evaluation.solutions import make_solution
 
-__all__ = ["EnvSettings", "Episode", "Setting", "build_envs", "rollout", "run_setting", "run_settings"]
+__all__ = ["EnvSettings", "Episode", "Setting", "build_envs", "check_settings", "rollout", "run_setting", "run_settings",
+           "setting_seed"]
 
 
 @dataclass(frozen=True)
@@ -38,6 +42,13 @@ class EnvSettings:
     heuristic_norm: str = "relative"
     vertex_conflicts: str = DEFAULT_VERTEX_CONFLICTS
 
+    def __post_init__(self) -> None:
+        for name in ("fov_size", "num_neighbors"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise ValueError(f"EnvSettings: {name} must be a positive integer, got {value!r}")
+        BatchedEpisodes(int(self.fov_size), int(self.num_neighbors), self.heuristic_norm, self.vertex_conflicts)
+
 
 @dataclass(frozen=True)
 class Setting:
@@ -48,7 +59,7 @@ class Setting:
     n_agents: int
     scen_paths: tuple[Path, ...]
     max_steps: int
-    index: int = 0  # position in the protocol (seeds derive from it, so results do not depend on the workers)
+    index: int = 0  # position in the protocol: the order of the results (seeds derive from map and agents, not from it)
 
 
 @dataclass
@@ -117,8 +128,47 @@ def rollout(venv: AgentVecEnv, policy: Any, active_filter: Any = None, determini
     return episodes
 
 
-def _seed(setting: Setting, seed: int | None) -> int | None:
-    return None if seed is None else int(seed) + 1000 * setting.index
+def setting_seed(setting: Setting, seed: int | None) -> int | None:
+    """The seed of one setting: ``(seed + crc32("{map}:{n_agents}")) mod 2**32``.
+
+    It depends on the setting itself, not on its position in the run, so a setting gives the same results whatever
+    else was asked (``--agents 4`` and ``--agents 3,4``), in any order, with any number of workers, and resumed.
+    """
+    if seed is None:
+        return None
+    return (int(seed) + zlib.crc32(f"{setting.map_name}:{setting.n_agents}".encode())) % 2**32
+
+
+def check_settings(settings: Sequence[Setting]) -> None:
+    """Check every file of ``settings`` before anything runs; ValueError naming the first bad file (and line/agent).
+
+    Every map is parsed, every scenario file read and compared with its map, and the instance of the largest number
+    of agents of each scenario file validated (starts and goals on free cells, distinct, each goal reachable: the
+    instances of fewer agents are its prefixes). The observation settings are checked by :class:`EnvSettings`.
+    """
+    grids: dict[Path, np.ndarray] = {}
+    largest: dict[tuple[Path, Path], int] = {}
+    for setting in settings:
+        if setting.map_path not in grids:
+            grids[setting.map_path] = load_map(setting.map_path)
+        for scen_path in setting.scen_paths:
+            key = (setting.map_path, scen_path)
+            largest[key] = max(largest.get(key, 0), setting.n_agents)
+    scenarios: dict[Path, Any] = {}
+    for (map_path, scen_path), n in largest.items():
+        if scen_path not in scenarios:
+            scenarios[scen_path] = read_scen(scen_path)
+        scenario, grid = scenarios[scen_path], grids[map_path]
+        try:
+            check_scen_matches_map(scenario, grid)
+        except ValueError as error:
+            raise ValueError(f"{scen_path}: {error} ({map_path})") from None
+        if scenario.n_agents < n:
+            raise ValueError(f"{scen_path}: holds {scenario.n_agents} agents, {n} asked for")
+        try:
+            validate_instance(grid, scenario.starts[:n], scenario.goals[:n])
+        except ValueError as error:
+            raise ValueError(f"{scen_path}: {error} (on {map_path.name})") from None
 
 
 def run_setting(
@@ -132,7 +182,7 @@ def run_setting(
     """Run every instance of ``setting``; the result row (metrics judged from the recorded paths) plus, with
     ``keep_solutions``, ``"solutions"``: the solution records of the episodes (see ``solutions.py``)."""
     began = time.perf_counter()
-    seed = _seed(setting, seed)
+    seed = setting_seed(setting, seed)
     if seed is not None:
         import torch
 
@@ -213,17 +263,26 @@ def init_worker(source: PolicySource) -> None:
     _WORKER["source"] = source
 
 
-def run_in_worker(job: tuple[Setting, EnvSettings, int | None, bool, bool]) -> dict[str, Any]:
+def run_in_worker(job: tuple[Setting, EnvSettings, int | None, bool, bool]) -> tuple[int, dict[str, Any]]:
     setting, env_settings, seed, deterministic, keep = job
-    return run_setting(setting, _WORKER["source"], env_settings, seed, deterministic, keep)
+    return setting.index, run_setting(setting, _WORKER["source"], env_settings, seed, deterministic, keep)
 
 
 def run_settings(settings: Sequence[Setting], source: PolicySource, env_settings: EnvSettings, seed: int | None,
                  deterministic: bool, keep_solutions: bool, workers: int = 1, progress: Any = None) -> list[dict[str, Any]]:
     """Run ``settings`` (in ``workers`` spawned processes when > 1); rows in the order of ``settings``.
 
-    ``progress(row)`` is called as each setting finishes.
+    Settings must be distinct (by map and number of agents; ValueError otherwise). ``progress(row)`` is called as
+    each setting finishes, in the main process, so that a caller can keep it at once.
     """
+    seen: dict[tuple[str, int], int] = {}
+    for setting in settings:
+        key = (setting.map_name, setting.n_agents)
+        if key in seen:
+            raise ValueError(f"setting {setting.map_name} with {setting.n_agents} agents is given twice")
+        seen[key] = setting.index
+    if len({setting.index for setting in settings}) != len(settings):
+        raise ValueError("every setting needs its own index")
     jobs = [(setting, env_settings, seed, deterministic, keep_solutions) for setting in settings]
     rows: dict[int, dict[str, Any]] = {}
     if workers <= 1 or len(jobs) <= 1:
@@ -238,8 +297,7 @@ def run_settings(settings: Sequence[Setting], source: PolicySource, env_settings
         order = sorted(range(len(jobs)), key=lambda k: -settings[k].n_agents * settings[k].max_steps)
         bare = PolicySource(source.spec, source.kind, source.shield)
         with single_threaded_children(), mp.get_context("spawn").Pool(workers, init_worker, (bare,)) as pool:
-            for row in pool.imap_unordered(run_in_worker, [jobs[k] for k in order]):
-                index = next(s.index for s in settings if (s.map_name, s.n_agents) == (row["map"], row["n_agents"]))
+            for index, row in pool.imap_unordered(run_in_worker, [jobs[k] for k in order]):
                 rows[index] = row
                 if progress is not None:
                     progress(row)

@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import contextlib
+import shutil
 import sys
 import types
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
+from gymnasium import spaces
 from rl_zoo3.exp_manager import ExperimentManager
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
@@ -16,6 +19,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 from sb3_sacha.common.callbacks import EpisodeMetricsCallback, ResumableCheckpointCallback, checkpoint_replay_buffer
 from sb3_sacha.common.curriculum import CURRICULUM_ENV_ID
 from sb3_sacha.sacha import SACHA
+from sb3_sacha.sacha.sacha import _heuristic_norm_of, same_row_observation
 from sb3_sacha.zoo.config import ZooConfigError, check_hyperparams, read_config
 from sb3_sacha.zoo.envs import EVAL_SEED_OFFSET, create_test_env, make_agent_vec_env, make_train_env
 from sb3_sacha.zoo.registry import SACHA_ALGOS, register_zoo
@@ -82,6 +86,9 @@ class SACHAExperimentManager(ExperimentManager):
             SACHA(env=env, device="cpu", **{**processed, "buffer_size": 2 * env.num_envs})
         except (TypeError, ValueError, KeyError) as error:
             raise ZooConfigError(f"{where}: {error}") from error
+        else:
+            if self.continue_training:  # rl-zoo passes these to load, except the policy and its keywords
+                self._check_trained_agent(env, [key for key in processed if key not in ("policy", "policy_kwargs")])
         finally:
             env.close()
         self.n_envs = env.num_envs
@@ -105,8 +112,39 @@ class SACHAExperimentManager(ExperimentManager):
                                                                 self.save_replay_buffer, verbose=callback.verbose)
         self.callbacks.append(EpisodeMetricsCallback())
 
+    def _check_trained_agent(self, env: VecEnv, hyperparams: list[str]) -> None:
+        """``-i``: a SACHA zip the safe loader can load, on this environment; checked before rl-zoo makes the run's
+        folder (ZooConfigError naming the file otherwise). The config's hyperparameters replace their fields."""
+        from sb3_sacha.sacha.safe_load import ModelFileError, check_model_file
+
+        try:
+            info = check_model_file(self.trained_agent, provided=hyperparams)
+        except ModelFileError as error:
+            raise ZooConfigError(f"-i: {error}") from None
+        stored = info.observation_space
+        if not same_row_observation(stored, env.observation_space):
+            stored_fov = stored["fov"] if isinstance(stored, spaces.Dict) and "fov" in stored.spaces else stored
+            raise ZooConfigError(f"-i {self.trained_agent}: the model's observation ({stored_fov}) differs from the "
+                                 f"environment's ({env.observation_space['fov']})")
+        trained = info.data.get("heuristic_norm")
+        given = _heuristic_norm_of(env)
+        if trained is not None and given is not None and trained != given:
+            raise ZooConfigError(f"-i {self.trained_agent}: the model was trained with heuristic_norm={trained!r}, the "
+                                 f"environment uses {given!r}")
+
+    def _discard_empty_run(self) -> None:
+        """Remove the run's folder when it holds no model yet (a failed -i leaves nothing that enjoy would pick)."""
+        folder = Path(getattr(self, "save_path", "") or "")
+        if str(folder) and folder.is_dir() and not any(folder.rglob("*.zip")):
+            shutil.rmtree(folder, ignore_errors=True)
+
     def _load_pretrained_agent(self, hyperparams: dict[str, Any], env: VecEnv) -> BaseAlgorithm:
-        model = super()._load_pretrained_agent(hyperparams, env)
+        try:
+            model = super()._load_pretrained_agent(hyperparams, env)
+        except (ValueError, KeyError, RuntimeError, OSError) as error:
+            self._discard_empty_run()
+            message = str(error).splitlines()[0] if str(error) else type(error).__name__
+            raise ZooConfigError(f"-i {self.trained_agent}: cannot continue from this model ({message})") from None
         buffer = checkpoint_replay_buffer(self.trained_agent)
         if buffer is not None:
             print(f"Loading the checkpoint's replay buffer {buffer}")
@@ -173,12 +211,26 @@ def train_patches() -> Iterator[Any]:
         yield rl_zoo3.train.train
 
 
+def _checked_model_path(get_model_path: Any) -> Any:
+    """rl-zoo's ``get_model_path`` whose failures (no such run folder, no model in it) are ZooConfigErrors."""
+
+    def model_path(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return get_model_path(*args, **kwargs)
+        except (AssertionError, ValueError) as error:
+            raise ZooConfigError(str(error).splitlines()[0] if str(error) else "no model found") from None
+
+    return model_path
+
+
 @contextlib.contextmanager
 def enjoy_patches() -> Iterator[Any]:
-    """Register SACHA with rl_zoo3 and make ``rl_zoo3.enjoy.enjoy`` build MAPF envs."""
+    """Register SACHA with rl_zoo3 and make ``rl_zoo3.enjoy.enjoy`` build MAPF envs (and report a missing run or model
+    in one line)."""
     enjoy = _import_enjoy()
     register_zoo()
-    with _patched(enjoy, "create_test_env", create_test_env):
+    with _patched(enjoy, "create_test_env", create_test_env), \
+            _patched(enjoy, "get_model_path", _checked_model_path(enjoy.get_model_path)):
         yield enjoy.enjoy
 
 
