@@ -120,6 +120,7 @@ def test_a_callback_returning_false_stops_and_the_target_actor_follows_the_clone
 
     class StopAtThree(BaseCallback):
         def _on_step(self) -> bool:
+            assert self.model.pretrain_settings["expert"] == "pibt"  # recorded for checkpoints taken during the run
             return self.n_calls < 3
 
     sacha.pretrain(10_000, callback=StopAtThree(), settings=DAggerSettings(batch_size=6))

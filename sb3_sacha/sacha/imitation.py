@@ -210,10 +210,11 @@ def behaviour_clone(model: SACHA, total_timesteps: int, expert: str | Expert = "
     elif model.pretrain_total <= model.pretrain_timesteps:
         model.pretrain_total = model.pretrain_timesteps + total_timesteps
     cloner = _Cloner(model, expert, settings, total_timesteps)
+    # recorded first, so that checkpoints saved during the run carry them
+    model.pretrain_settings = {**asdict(settings), "expert": expert if isinstance(expert, str) else type(expert).__name__}
     if callback is not None:
         callback.init_callback(model)  # type: ignore[arg-type]
     cloner.run(callback)
-    model.pretrain_settings = {**asdict(settings), "expert": expert if isinstance(expert, str) else type(expert).__name__}
     model._last_obs = None  # the next learn() resets the environment and the memory
     model._last_hidden = None
     return settings
