@@ -397,3 +397,52 @@ def test_attention_residual_option_removes_the_residual_and_layernorm_from_actor
     plain.learn(60)
     plain.save(tmp_path / "plain.zip")
     assert not any(".norm." in name for name, _ in SACHA.load(tmp_path / "plain.zip").policy.named_parameters())
+
+
+def test_actor_delay_trains_only_the_critic_first() -> None:
+    delayed = small_model(actor_delay=10_000)
+    start = [p.detach().clone() for p in delayed.actor.parameters()]
+    critic = [p.detach().clone() for p in delayed.critic.parameters()]
+    delayed.learn(90)
+    assert delayed._n_updates > 0
+    assert all(th.equal(a, b) for a, b in zip(start, delayed.actor.parameters()))
+    assert any(not th.equal(a, b) for a, b in zip(critic, delayed.critic.parameters()))
+    delayed.actor_delay = delayed._n_updates  # from now on the actor learns too
+    delayed.learn(60, reset_num_timesteps=False)
+    assert any(not th.equal(a, b) for a, b in zip(start, delayed.actor.parameters()))
+    with pytest.raises(ValueError, match="actor_delay"):
+        small_model(actor_delay=-1)
+    with pytest.raises(ValueError, match="anchor_coef"):
+        small_model(anchor_coef=-0.5)
+
+
+def test_anchor_kl_is_the_kl_from_the_anchor_and_keeps_the_actor_near_it(tmp_path) -> None:
+    from sb3_sacha.sacha import losses
+
+    anchor = th.log_softmax(th.tensor([[2.0, 0, 0, 0, 0], [0, 1.0, 0, 0, 0]]), dim=-1)
+    policy = th.log_softmax(th.tensor([[0.0, 0, 0, 0, 0], [0, 1.0, 0, 0, 0]]), dim=-1)
+    expected = (anchor[0].exp() * (anchor[0] - policy[0])).sum() / 2  # the second row agrees: KL 0
+    assert losses.anchor_kl(anchor, policy, th.ones(2)).item() == pytest.approx(expected.item())
+
+    def drift(coef: float) -> float:
+        sacha = small_model(anchor_coef=coef, policy_kwargs={"features_extractor_kwargs": SMALL}, learning_rate=3e-3)
+        sacha.learn(150)
+        data = sacha.replay_buffer.sample(48)
+        with th.no_grad():
+            reference = th.log_softmax(small_model().actor(data.observations, data.hidden)[0], dim=-1)
+            now = th.log_softmax(sacha.actor(data.observations, data.hidden)[0], dim=-1)
+        return float(losses.anchor_kl(reference, now, th.ones(len(now))))
+
+    assert drift(50.0) < 0.5 * drift(0.0)  # same seed: both start from the same actor
+    sacha = small_model(anchor_coef=1.0).learn(60)
+    assert sacha.policy.actor_anchor is not None and sacha.policy_kwargs["anchor_actor"]
+    sacha.save(tmp_path / "anchored.zip")
+    loaded = SACHA.load(tmp_path / "anchored.zip")
+    for a, b in zip(loaded.policy.actor_anchor.parameters(), sacha.policy.actor_anchor.parameters()):
+        assert th.equal(a, b)
+    plain = small_model().learn(60)
+    plain.save(tmp_path / "plain.zip")
+    continued = SACHA.load(tmp_path / "plain.zip", env=small_venv(), anchor_coef=1.0)
+    assert continued.policy.actor_anchor is None
+    continued.learn(30)
+    assert continued.policy.actor_anchor is not None

@@ -66,3 +66,10 @@ def forward_kl_actor_loss(
 def entropy(log_probs: th.Tensor) -> th.Tensor:
     """(B,) entropy of each row's action distribution."""
     return -(log_probs.exp() * log_probs).sum(dim=-1)
+
+
+def anchor_kl(anchor_log_probs: th.Tensor, log_probs: th.Tensor, weights: th.Tensor) -> th.Tensor:
+    """KL(pi_anchor || pi) per row, weighted and averaged: keeps the actor near a frozen anchor policy (beyond the
+    paper: the warm start's clone, ``anchor_coef``); ``anchor_log_probs`` must carry no gradient."""
+    kl = (anchor_log_probs.exp() * (anchor_log_probs - log_probs)).sum(dim=-1)
+    return (weights * kl).mean()

@@ -290,6 +290,7 @@ class SACHAPolicy(BasePolicy):
     :param share_features_extractor: give the critic the actor's slot encoder (detached) instead of its own.
     :param target_actor: keep a Polyak-averaged copy of the actor (the paper's θ̄) for the TD target of Eq. 3.
     :param critic_memory: the critic also reads the agent's own actor memory (its observation history, detached).
+    :param anchor_actor: keep a frozen copy of the actor, the anchor of SACHA's ``anchor_coef`` (set by SACHA).
     """
 
     def __init__(
@@ -307,6 +308,7 @@ class SACHAPolicy(BasePolicy):
         share_features_extractor: bool = False,
         target_actor: bool = False,
         critic_memory: bool = False,
+        anchor_actor: bool = False,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
         normalize_images: bool = False,
@@ -331,6 +333,7 @@ class SACHAPolicy(BasePolicy):
         self.share_features_extractor = share_features_extractor
         self.target_actor = target_actor
         self.critic_memory = critic_memory
+        self.anchor_actor = anchor_actor
         self._build(lr_schedule)
 
     def _build(self, lr_schedule: Schedule) -> None:
@@ -341,6 +344,9 @@ class SACHAPolicy(BasePolicy):
             self.actor_target = copy.deepcopy(self.actor)
             self.actor_target.train(False)
             self.actor_target.requires_grad_(False)
+        self.actor_anchor: SACHAActor | None = None
+        if self.anchor_actor:
+            self.make_anchor()
         critic_kwargs = {key: self.features_extractor_kwargs[key]
                          for key in ("features_dim", "channels", "residual_blocks", "num_heads", "attention_residual")
                          if key in self.features_extractor_kwargs}
@@ -360,6 +366,13 @@ class SACHAPolicy(BasePolicy):
     def hidden_size(self) -> int:
         return self.actor.extractor.hidden_size
 
+    def make_anchor(self) -> None:
+        """Freeze a copy of the actor as it is now: the anchor policy of SACHA's ``anchor_coef`` (saved with the policy)."""
+        self.anchor_actor = True
+        self.actor_anchor = copy.deepcopy(self.actor)
+        self.actor_anchor.train(False)
+        self.actor_anchor.requires_grad_(False)
+
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
         data.update(
@@ -374,6 +387,7 @@ class SACHAPolicy(BasePolicy):
             share_features_extractor=self.share_features_extractor,
             target_actor=self.target_actor,
             critic_memory=self.critic_memory,
+            anchor_actor=self.anchor_actor,
             optimizer_class=self.optimizer_class,
             optimizer_kwargs=self.optimizer_kwargs,
         )

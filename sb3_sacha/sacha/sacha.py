@@ -201,6 +201,12 @@ class SACHA(OffPolicyAlgorithm):
         nobody does with fewer than 3 instances at 0.25.
     :param actor_neighbor_actions: the neighbours' actions a_N(i) in the critic values the actor is trained on:
         ``"replay"`` (those stored with the experience) or ``"policy"`` (drawn from the current policy).
+    :param actor_delay: gradient steps (counted by ``_n_updates``, from the model's first) during which only the
+        critic and the temperature learn; the actor starts after them. For continuing from a warm start, so that the
+        actor does not follow a critic that does not know the clone's values yet (beyond the paper; docs/training.md).
+    :param anchor_coef: weight of KL(pi_anchor || pi) added to the actor loss, a number or a schedule of SB3's
+        progress_remaining; pi_anchor is a frozen copy of the actor taken when ``learn`` first runs with a positive
+        weight (e.g. the warm-started clone) and saved with the policy. 0 (default) is the paper's actor loss.
     :param n_steps: length of the TD returns: 1 is Eq. 3 as written; ``n > 1`` sums the rewards of up to n steps of
         the episode before bootstrapping with gamma^n, as DHC (whose rewards the paper uses) does (docs/algorithm.md).
     Other parameters as in SB3's SAC; ``buffer_size``, ``learning_starts`` and ``batch_size`` count agent rows.
@@ -211,6 +217,8 @@ class SACHA(OffPolicyAlgorithm):
     n_steps: int = 1  # class defaults for models saved without these fields
     greedy_rollouts: float = 0.0
     actor_neighbor_actions: str = "replay"
+    actor_delay: int = 0
+    anchor_coef: float | Schedule = 0.0
     pretrain_timesteps: int = 0  # agent-steps of planner warm start (pretrain)
     pretrain_total: int = 0  # agent-steps over which the warm start's expert share anneals
     pretrain_settings: dict[str, Any] | None = None
@@ -235,6 +243,8 @@ class SACHA(OffPolicyAlgorithm):
         n_steps: int = 1,
         greedy_rollouts: float = 0.25,
         actor_neighbor_actions: str = "replay",
+        actor_delay: int = 0,
+        anchor_coef: float | Schedule = 0.0,
         replay_buffer_kwargs: dict[str, Any] | None = None,
         policy_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
@@ -250,6 +260,10 @@ class SACHA(OffPolicyAlgorithm):
             raise ValueError(f"actor_neighbor_actions must be one of {ACTOR_NEIGHBOR_ACTIONS}, got {actor_neighbor_actions!r}")
         check_arguments(learning_rate, buffer_size, learning_starts, batch_size, tau, gamma, train_freq, gradient_steps,
                         ent_coef, target_entropy, target_update_interval, n_steps, greedy_rollouts, stats_window_size)
+        if not _is_int(actor_delay) or actor_delay < 0:
+            raise ValueError(f"SACHA: actor_delay must be an integer >= 0, got {actor_delay!r}")
+        if not callable(anchor_coef) and not (_is_real(anchor_coef) and anchor_coef >= 0):
+            raise ValueError(f"SACHA: anchor_coef must be a number >= 0 or a schedule, got {anchor_coef!r}")
         super().__init__(
             policy,
             as_agent_vec_env(env),
@@ -281,6 +295,8 @@ class SACHA(OffPolicyAlgorithm):
         self.n_steps = n_steps  # checked by the replay buffer
         self.greedy_rollouts = float(greedy_rollouts)
         self.actor_neighbor_actions = actor_neighbor_actions
+        self.actor_delay = int(actor_delay)
+        self.anchor_coef = anchor_coef
         self.log_ent_coef: th.Tensor | None = None
         self.ent_coef_optimizer: th.optim.Optimizer | None = None
         self._last_hidden: np.ndarray | None = None
@@ -344,7 +360,14 @@ class SACHA(OffPolicyAlgorithm):
                      tb_log_name: str = "run", progress_bar: bool = False) -> tuple[int, BaseCallback]:
         if reset_num_timesteps or self._last_obs is None:
             self._last_hidden = None  # SB3 resets the environment: every row starts a new episode with a new memory
+        if self._anchor_weight(1.0) > 0 and self.policy.actor_anchor is None:
+            self.policy.make_anchor()  # the actor as it is now (e.g. the warm-started clone)
+            self.policy_kwargs["anchor_actor"] = True
         return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+
+    def _anchor_weight(self, progress_remaining: float | None = None) -> float:
+        progress = self._current_progress_remaining if progress_remaining is None else progress_remaining
+        return float(self.anchor_coef(progress) if callable(self.anchor_coef) else self.anchor_coef)
 
     def _memory(self) -> np.ndarray:
         if self._last_hidden is None or self._last_hidden.shape != (self.n_envs, self.policy.hidden_size):
@@ -437,9 +460,16 @@ class SACHA(OffPolicyAlgorithm):
         else:
             sampled = th.distributions.Categorical(logits=logits.detach()).sample()
             actor_loss = losses.counterfactual_actor_loss(q_pi, log_probs, sampled, alpha, weights)
-        self.actor.optimizer.zero_grad()
-        actor_loss.backward()
-        self.actor.optimizer.step()
+        anchor_weight = self._anchor_weight() if self.policy.actor_anchor is not None else 0.0
+        if anchor_weight > 0:
+            with th.no_grad():
+                anchor_logits, _ = self.policy.actor_anchor(obs, hidden)
+            actor_loss = actor_loss + anchor_weight * losses.anchor_kl(F.log_softmax(anchor_logits, dim=-1), log_probs,
+                                                                        weights)
+        if self._n_updates >= self.actor_delay:  # the actor waits actor_delay gradient steps for the critic
+            self.actor.optimizer.zero_grad()
+            actor_loss.backward()
+            self.actor.optimizer.step()
         logs["actor_loss"].append(actor_loss.item())
         logs["critic_loss"].append(critic_loss.item())
         logs["ent_coef"].append(float(alpha.item()))
