@@ -13,15 +13,13 @@ the last 100 episodes. ``OUT/curve.png`` plots it. The run is the "SACHA, paper'
 
 from __future__ import annotations
 
-import argparse
 import csv
-import os
 import time
 from pathlib import Path
 
 import numpy as np
 import torch as th
-from stable_baselines3.common.callbacks import BaseCallback
+from sittings import SittingCallback, append_row, save_checkpoint, sitting_parser
 
 from sb3_sacha import SACHA
 from sb3_sacha.common.callbacks import finished_episodes
@@ -30,30 +28,23 @@ from sb3_sacha.common.curriculum import CurriculumCallback, CurriculumVecEnv
 FIELDS = ("wall_s", "agent_steps", "stage", "pool", "largest_task", "train_success", "episodes")
 
 
-class Curve(BaseCallback):
+class Curve(SittingCallback):
     """Checkpoint and one CSV line every ``interval_s`` seconds; stop at ``deadline``."""
 
     def __init__(self, out: Path, interval_s: float, deadline: float, wall_offset: float) -> None:
-        super().__init__()
-        self.out, self.interval_s, self.deadline, self.wall_offset = out, interval_s, deadline, wall_offset
-        self.started = self.last = time.time()
+        super().__init__(out, interval_s, deadline, wall_offset)
         self.successes: list[float] = []
 
     def _on_step(self) -> bool:
         self.successes.extend(float(m["success"]) for _, m in finished_episodes(self.locals["infos"]))
-        now = time.time()
-        done = now >= self.deadline
-        if now - self.last >= self.interval_s or done:
-            self.checkpoint(now)
-        return not done
+        return super()._on_step()
 
     def checkpoint(self, now: float) -> None:
-        self.last = now
         curriculum = getattr(self.model, "curriculum", None)
         tasks = list(getattr(curriculum, "pool", []) or [])
         largest = max(tasks, key=lambda task: (task.num_agents, task.map_size)) if tasks else None
         row = {
-            "wall_s": round(self.wall_offset + now - self.started, 1),
+            "wall_s": self.wall(now),
             "agent_steps": self.model.num_timesteps,
             "stage": getattr(curriculum, "stage", 0),
             "pool": len(tasks),
@@ -61,19 +52,10 @@ class Curve(BaseCallback):
             "train_success": round(float(np.mean(self.successes[-100:])), 4) if self.successes else "",
             "episodes": len(self.successes),
         }
-        self.model.wall_clock_s = row["wall_s"]  # type: ignore[attr-defined]
-        tmp = self.out / "checkpoint.tmp.zip"
-        self.model.save(tmp)
-        os.replace(tmp, self.out / "checkpoint.zip")
+        save_checkpoint(self.model, self.out, row["wall_s"])
         path = self.out / "curve.csv"
-        new = not path.exists()
-        with path.open("a", newline="") as handle:
-            writer = csv.DictWriter(handle, fieldnames=FIELDS)
-            if new:
-                writer.writeheader()
-            writer.writerow(row)
+        append_row(path, FIELDS, row)
         plot(path, self.out / "curve.png")
-        print(" ".join(f"{key}={value}" for key, value in row.items()), flush=True)
 
 
 def plot(csv_path: Path, png_path: Path) -> None:
@@ -103,16 +85,10 @@ def plot(csv_path: Path, png_path: Path) -> None:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--out", type=Path, required=True)
-    parser.add_argument("--policy", default="AttnPolicy", choices=("AttnPolicy", "AttnCommPolicy"))
-    parser.add_argument("--hours", type=float, default=2.5, help="wall-clock budget of this sitting")
+    parser = sitting_parser(__doc__)
     parser.add_argument("--budget", type=int, default=20_000_000, help="agent-steps of the whole recipe (schedules)")
     parser.add_argument("--rows", type=int, default=72, help="agent rows shared by the curriculum's instances")
     parser.add_argument("--buffer-size", type=int, default=500_000)
-    parser.add_argument("--checkpoint-minutes", type=float, default=10.0)
-    parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     th.set_num_threads(args.threads)
     args.out.mkdir(parents=True, exist_ok=True)

@@ -12,15 +12,11 @@ training success rate). Running the command again resumes from the checkpoint an
 
 from __future__ import annotations
 
-import argparse
-import csv
-import os
 import time
-from pathlib import Path
 
 import numpy as np
 import torch as th
-from stable_baselines3.common.callbacks import BaseCallback
+from sittings import SittingCallback, append_row, save_checkpoint, sitting_parser
 
 from sb3_sacha import SACHA, AgentVecEnv
 from sb3_sacha.envs import POMAPFEnv
@@ -52,27 +48,13 @@ def make_env(seed: int) -> AgentVecEnv:
     return venv
 
 
-class Progress(BaseCallback):
+class Progress(SittingCallback):
     """Checkpoint and one CSV line every ``interval_s`` seconds of wall clock; stop at ``deadline``."""
 
-    def __init__(self, out: Path, interval_s: float, deadline: float, wall_offset: float) -> None:
-        super().__init__()
-        self.out, self.interval_s, self.deadline, self.wall_offset = out, interval_s, deadline, wall_offset
-        self.started = time.time()
-        self.last = self.started
-
-    def _on_step(self) -> bool:
-        now = time.time()
-        done = now >= self.deadline
-        if now - self.last >= self.interval_s or done:
-            self.checkpoint(now)
-        return not done
-
     def checkpoint(self, now: float) -> None:
-        self.last = now
         history = self.locals["history"]
         row = {
-            "wall_s": round(self.wall_offset + now - self.started, 1),
+            "wall_s": self.wall(now),
             "agent_steps": self.model.pretrain_timesteps,
             "beta": round(float(self.locals["beta"]), 4),
             "loss": round(float(np.mean(history["loss"][-400:])), 4),
@@ -80,29 +62,12 @@ class Progress(BaseCallback):
             "train_success": round(float(np.mean(history["success"][-50:])), 4) if history["success"] else "",
             "episodes": len(history["success"]),
         }
-        self.model.wall_clock_s = row["wall_s"]
-        tmp = self.out / "checkpoint.tmp.zip"
-        self.model.save(tmp)
-        os.replace(tmp, self.out / "checkpoint.zip")
-        path = self.out / "progress.csv"
-        new = not path.exists()
-        with path.open("a", newline="") as handle:
-            writer = csv.DictWriter(handle, fieldnames=FIELDS)
-            if new:
-                writer.writeheader()
-            writer.writerow(row)
-        print(" ".join(f"{key}={value}" for key, value in row.items()), flush=True)
-
+        save_checkpoint(self.model, self.out, row["wall_s"])
+        append_row(self.out / "progress.csv", FIELDS, row)
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--out", type=Path, required=True)
-    parser.add_argument("--policy", default="AttnPolicy", choices=("AttnPolicy", "AttnCommPolicy"))
-    parser.add_argument("--hours", type=float, default=2.5, help="wall-clock budget of this sitting")
+    parser = sitting_parser(__doc__)
     parser.add_argument("--schedule", type=int, default=6_000_000, help="agent-steps over which beta anneals 1 -> 0.2")
-    parser.add_argument("--checkpoint-minutes", type=float, default=10.0)
-    parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     th.set_num_threads(args.threads)
     args.out.mkdir(parents=True, exist_ok=True)

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from sb3_sacha.cli import OneLineParser
+from sb3_sacha.cli_types import int_list, map_name_list, positive_int
 from sb3_sacha.envs.config import DEFAULT_VERTEX_CONFLICTS, HEURISTIC_NORMS, VERTEX_CONFLICT_RULES
 from sb3_sacha.envs.maps import MAPS_PATH_ENV, SCEN_PATH_ENV, find_scen_files, read_scen, search_dirs
 from sb3_sacha.evaluation.atomic import OutputError, atomic_file, check_writable, keep_in_temp
@@ -37,27 +38,6 @@ class BadInput(ValueError):
     """A user error reported as one line on stderr with exit status 2."""
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return value
-
-
-def _int_list(text: str) -> list[int]:
-    """Comma-separated positive integers, duplicates dropped (``4,4`` is one setting)."""
-    return list(dict.fromkeys(_positive_int(part) for part in text.split(",") if part.strip()))
-
-
-def _name_list(text: str) -> list[str]:
-    """Comma-separated map names without ``.map``, duplicates dropped (``m,m.map`` is one map)."""
-    names = [part.strip() for part in text.split(",") if part.strip()]
-    return list(dict.fromkeys(name[: -len(".map")] if name.endswith(".map") else name for name in names))
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(prog="sb3-sacha benchmark", description=__doc__.splitlines()[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -66,21 +46,21 @@ def build_parser() -> argparse.ArgumentParser:
                         help=f"folder of the .map files (default: ${MAPS_PATH_ENV}, then cwd, then the shipped maps)")
     parser.add_argument("--scen-dir", type=Path, help=f"folder of the .scen files (default: ${SCEN_PATH_ENV}, then cwd, "
                         "then the shipped dev scenarios when those hold none of the map)")
-    parser.add_argument("--maps", type=_name_list, default=list(PAPER_MAPS),
+    parser.add_argument("--maps", type=map_name_list, default=list(PAPER_MAPS),
                         help=f"comma-separated map names (default: {','.join(PAPER_MAPS)})")
-    parser.add_argument("--agents", type=_int_list, default=list(PAPER_AGENTS),
+    parser.add_argument("--agents", type=int_list, default=list(PAPER_AGENTS),
                         help="comma-separated numbers of agents (default: 4,8,16,32,64)")
-    parser.add_argument("--scen-files", type=_positive_int, default=25, metavar="K",
+    parser.add_argument("--scen-files", type=positive_int, default=25, metavar="K",
                         help="use the first K scenario files {map}-*.scen of each map, by trailing number (default: 25)")
     parser.add_argument("--scen-label", metavar="LABEL",
                         help="only scenario files {map}-LABEL-{k}.scen (e.g. dev, random, even); default: all")
-    parser.add_argument("--max-steps", type=_positive_int, help="step limit (default: the paper's, 256; 512 on warehouse)")
+    parser.add_argument("--max-steps", type=positive_int, help="step limit (default: the paper's, 256; 512 on warehouse)")
     parser.add_argument("--shield", choices=SHIELDS, help="make the policy's actions collision-free with PIBT")
     parser.add_argument("--save-paths", type=Path, metavar="DIR", help="write one solution JSON per episode into DIR")
     parser.add_argument("--out", type=Path, metavar="FILE.json", help="write the results and the configuration")
     parser.add_argument("--markdown", type=Path, metavar="FILE.md", help="write the results table as markdown")
     parser.add_argument("--figure", type=Path, metavar="FILE.png", help="success-rate figure like the paper's Fig. 2")
-    parser.add_argument("--workers", type=_positive_int, default=1, help="processes, settings split among them (default: 1)")
+    parser.add_argument("--workers", type=positive_int, default=1, help="processes, settings split among them (default: 1)")
     parser.add_argument("--seed", type=int, default=0, help="seed of stochastic policies and tie breaks; each setting derives "
                         "its own from it and from its map and agents (default: 0)")
     mode = parser.add_mutually_exclusive_group()
@@ -88,8 +68,8 @@ def build_parser() -> argparse.ArgumentParser:
                       help="a model takes its most probable actions (the argmax)")
     mode.add_argument("--stochastic", dest="deterministic", action="store_false",
                       help="a model samples its actions, seeded by --seed (the default for models; docs/evaluation.md)")
-    parser.add_argument("--fov-size", type=_positive_int, default=9, help="field of view L, must match the model (default: 9)")
-    parser.add_argument("--num-neighbors", type=_positive_int, default=3,
+    parser.add_argument("--fov-size", type=positive_int, default=9, help="field of view L, must match the model (default: 9)")
+    parser.add_argument("--num-neighbors", type=positive_int, default=3,
                         help="observation slots K, must match the model (default: 3)")
     parser.add_argument("--heuristic-norm", choices=HEURISTIC_NORMS, default="relative",
                         help="heuristic channel normalisation of the model's training (default: relative)")

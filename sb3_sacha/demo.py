@@ -25,7 +25,7 @@ from sb3_sacha.baselines import GreedyPolicy
 from sb3_sacha.cli import OneLineParser
 from sb3_sacha.common.callbacks import TimeLimitCallback, finished_episodes
 from sb3_sacha.envs import AgentVecEnv, make_pomapf
-from sb3_sacha.envs.maps import MAPS_PATH_ENV, check_scen_matches_map, find_scen_files, load_map, read_scen, resolve_data_file
+from sb3_sacha.envs.maps import MAPS_PATH_ENV, find_scen_files, load_map, read_scen, resolve_data_file
 from sb3_sacha.envs.pomapf import POMAPFEnv
 from sb3_sacha.envs.rendering import render_ansi, render_rgb, save_image
 from sb3_sacha.evaluation.atomic import check_writable, keep_in_temp
@@ -128,19 +128,10 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 def demo_setting(args: argparse.Namespace) -> Setting:
     """The demo's setting: the first ``--scen-files`` scenarios of ``--map`` with ``--agents`` agents (checked now)."""
     map_path = resolve_data_file(args.map, ".map", MAPS_PATH_ENV)
-    grid = load_map(map_path)
     name = map_path.stem
     scen_paths = find_scen_files(name, args.scen_dir)[: args.scen_files]
     if not scen_paths:
         raise ValueError(f"no scenario files for map {name!r}" + (f" in {args.scen_dir}" if args.scen_dir else ""))
-    for path in scen_paths:
-        scenario = read_scen(path)
-        try:
-            check_scen_matches_map(scenario, grid)
-        except ValueError as error:
-            raise ValueError(f"{path}: {error} ({map_path})") from None
-        if scenario.n_agents < args.agents:
-            raise ValueError(f"{path}: holds {scenario.n_agents} agents, fewer than the {args.agents} asked for")
     setting = Setting(name, map_path, args.agents, tuple(scen_paths), args.max_steps or paper_max_steps(name))
     check_settings([setting])  # every instance valid before the first episode
     return setting

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from sb3_sacha.cli import OneLineParser
+from sb3_sacha.cli_types import agent_index, positive_float, positive_int
 from sb3_sacha.envs.config import DEFAULT_VERTEX_CONFLICTS, HEURISTIC_NORMS, VERTEX_CONFLICT_RULES
 from sb3_sacha.envs.maps import load_map, read_scen
 from sb3_sacha.envs.pomapf import POMAPFEnv
@@ -189,48 +190,18 @@ def render_episode(policy_or_name: Any, env: POMAPFEnv, out: str | os.PathLike, 
 
 
 # ------------------------------------------------------------------ command line
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return value
-
-
-def _agent_index(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an agent index (0, 1, ...), got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an agent index (0, 1, ...), got {text!r}")
-    return value
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
-    if not math.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return value
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(prog="sb3-sacha render", description=__doc__.splitlines()[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--policy", required=True, help="a SACHA / SACHA(C) model zip, or a baseline name")
     parser.add_argument("--map", required=True, help="a .map file, or a map name looked up in $SB3_SACHA_MAPS")
     parser.add_argument("--scen", help="a .scen file or name (default: a random instance on the map)")
-    parser.add_argument("--agents", type=_positive_int, help="number of agents (the first n of --scen; default all of it)")
+    parser.add_argument("--agents", type=positive_int, help="number of agents (the first n of --scen; default all of it)")
     parser.add_argument("--out", type=Path, required=True, help="episode.gif, .png or .svg")
-    parser.add_argument("--max-steps", type=_positive_int, help="step limit (default: the paper's, 256; 512 on warehouse)")
-    parser.add_argument("--fov", type=_agent_index, metavar="AGENT", help="highlight this agent's field of view")
-    parser.add_argument("--cell-size", type=_positive_int, default=12, help="pixels per cell (default: 12)")
-    parser.add_argument("--fps", type=_positive_float, default=4.0, help="GIF frames per second (default: 4)")
+    parser.add_argument("--max-steps", type=positive_int, help="step limit (default: the paper's, 256; 512 on warehouse)")
+    parser.add_argument("--fov", type=agent_index, metavar="AGENT", help="highlight this agent's field of view")
+    parser.add_argument("--cell-size", type=positive_int, default=12, help="pixels per cell (default: 12)")
+    parser.add_argument("--fps", type=positive_float, default=4.0, help="GIF frames per second (default: 4)")
     parser.add_argument("--no-trails", dest="trails", action="store_false", help="do not draw the agents' trails")
     parser.add_argument("--shield", choices=SHIELDS, help="make the policy's actions collision-free with PIBT")
     parser.add_argument("--seed", type=int, default=0, help="seed of the random instance and stochastic policies (default: 0)")
@@ -239,8 +210,8 @@ def build_parser() -> argparse.ArgumentParser:
                       help="a model takes its most probable actions (the argmax)")
     mode.add_argument("--stochastic", dest="deterministic", action="store_false",
                       help="a model samples its actions, seeded by --seed (the default for models)")
-    parser.add_argument("--fov-size", type=_positive_int, default=9, help="field of view L, must match the model (default: 9)")
-    parser.add_argument("--num-neighbors", type=_positive_int, default=3,
+    parser.add_argument("--fov-size", type=positive_int, default=9, help="field of view L, must match the model (default: 9)")
+    parser.add_argument("--num-neighbors", type=positive_int, default=3,
                         help="observation slots K, must match the model (default: 3)")
     parser.add_argument("--heuristic-norm", choices=HEURISTIC_NORMS, default="relative",
                         help="heuristic channel normalisation of the model's training (default: relative)")

@@ -42,7 +42,7 @@ def test_planning_demo_takes_a_model_file_and_the_argmax(tmp_path, capsys) -> No
 @pytest.mark.parametrize(("argv", "message"), [
     (["--model", "nonexistent"], "unknown policy 'nonexistent'"),
     (["--map", "nowhere"], "nowhere"),
-    (["--agents", "65"], "fewer than the 65 asked for"),
+    (["--agents", "65"], "holds 64 agents, 65 asked for"),
     (["--scen-files", "0"], "--scen-files must be >= 1"),
 ])
 def test_planning_demo_bad_input_is_one_line(argv, message, tmp_path, capsys) -> None:

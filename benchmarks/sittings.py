@@ -1,0 +1,75 @@
+"""Shared by the long training scripts: an atomic checkpoint and one CSV line per checkpoint, for runs in sittings."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from stable_baselines3.common.callbacks import BaseCallback
+
+
+class SittingCallback(BaseCallback):
+    """Call :meth:`checkpoint` every ``interval_s`` seconds of wall clock and once at ``deadline``, then stop.
+
+    :param out: the run's folder.
+    :param interval_s: seconds between checkpoints.
+    :param deadline: ``time.time()`` at which this sitting ends.
+    :param wall_offset: wall-clock seconds of the earlier sittings (``model.wall_clock_s``).
+    """
+
+    def __init__(self, out: Path, interval_s: float, deadline: float, wall_offset: float) -> None:
+        super().__init__()
+        self.out, self.interval_s, self.deadline, self.wall_offset = out, interval_s, deadline, wall_offset
+        self.started = self.last = time.time()
+
+    def wall(self, now: float) -> float:
+        """Wall-clock seconds of the whole run at ``now``."""
+        return round(self.wall_offset + now - self.started, 1)
+
+    def _on_step(self) -> bool:
+        now = time.time()
+        done = now >= self.deadline
+        if now - self.last >= self.interval_s or done:
+            self.last = now
+            self.checkpoint(now)
+        return not done
+
+    def checkpoint(self, now: float) -> None:
+        raise NotImplementedError
+
+
+def save_checkpoint(model: Any, out: Path, wall_s: float) -> Path:
+    """Save ``model`` (policy, optimisers, counters, ``wall_clock_s``) to ``out/checkpoint.zip`` through a temp name."""
+    model.wall_clock_s = wall_s
+    tmp = out / "checkpoint.tmp.zip"
+    model.save(tmp)
+    os.replace(tmp, out / "checkpoint.zip")
+    return out / "checkpoint.zip"
+
+
+def append_row(path: Path, fields: Sequence[str], row: dict[str, Any]) -> None:
+    """Append ``row`` to the CSV ``path`` (with a header when the file is new) and print it as one line."""
+    new = not path.exists()
+    with path.open("a", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(fields))
+        if new:
+            writer.writeheader()
+        writer.writerow(row)
+    print(" ".join(f"{key}={value}" for key, value in row.items()), flush=True)
+
+
+def sitting_parser(doc: str) -> argparse.ArgumentParser:
+    """The options every long run takes: its folder, the policy, this sitting's hours, checkpoints, threads, seed."""
+    parser = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", type=Path, required=True, help="the run's folder (checkpoint, CSV); resumed if present")
+    parser.add_argument("--policy", default="AttnPolicy", choices=("AttnPolicy", "AttnCommPolicy"))
+    parser.add_argument("--hours", type=float, default=2.5, help="wall-clock budget of this sitting")
+    parser.add_argument("--checkpoint-minutes", type=float, default=10.0)
+    parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    parser.add_argument("--seed", type=int, default=0)
+    return parser
