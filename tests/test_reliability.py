@@ -166,8 +166,8 @@ def test_shipped_models_load_by_the_safe_path_as_sb3_loads_them(name: str) -> No
     for (key, value), (other, expected) in zip(safe.policy.state_dict().items(), trusted.policy.state_dict().items()):
         assert key == other and th.equal(value, expected)
     assert str(safe.observation_space) == str(trusted.observation_space) and safe.action_space == trusted.action_space
-    assert (safe.train_freq, safe.replay_buffer_class, list(safe.ep_info_buffer)) == \
-        (trusted.train_freq, trusted.replay_buffer_class, list(trusted.ep_info_buffer))
+    assert (safe.train_freq, safe.replay_buffer_class, list(safe.ep_info_buffer or [])) == \
+        (trusted.train_freq, trusted.replay_buffer_class, list(trusted.ep_info_buffer or []))
     assert safe.lr_schedule(0.5) == pytest.approx(trusted.lr_schedule(0.5))
 
 
