@@ -417,8 +417,8 @@ CASES = [
          lambda c: raises(predict(lambda o: o, state=np.zeros((6, 7))))),
     Case("api-predict-start", "episode_start of the wrong length", "`model.predict(obs, state, episode_start=[True])`",
          lambda c: raises(predict(lambda o: o, state=np.zeros((6, 16)), episode_start=np.ones(1, dtype=bool)))),
-    Case("api-predict-rows", "neighbour rows outside the batch", "`model.predict(obs with neighbor_rows + 10)`",
-         lambda c: raises(predict(lambda o: {**o, "neighbor_rows": o["neighbor_rows"] + 10}))),
+    Case("api-predict-rows", "neighbour rows outside the batch", "`model.predict(obs with every neighbor_rows 12)`",
+         lambda c: raises(predict(lambda o: {**o, "neighbor_rows": np.full_like(o["neighbor_rows"], 12)}))),
     # the Python API: loading
     Case("api-load-missing", "a missing model file", "`SACHA.load('nonexist.zip')`",
          lambda c: raises(lambda: SACHA.load(c.tmp / "nonexist.zip"), FileNotFoundError)),
