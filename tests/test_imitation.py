@@ -85,7 +85,9 @@ def test_rows_execute_the_expert_with_probability_beta_and_labels_are_always_the
 
 def test_the_clone_learns_its_expert_and_the_counter_resumes(tmp_path) -> None:
     th.manual_seed(0)
-    sacha = SACHA("AttnPolicy", venv(instances=4, agents=2, size=6, density=0.1), seed=0, policy_kwargs=SMALL)
+    # one memory per agent: the layout the figures below were measured with (per-slot memories clone slower this early)
+    own_slot = {"features_extractor_kwargs": {**SMALL["features_extractor_kwargs"], "slot_memory": "own_slot"}}
+    sacha = SACHA("AttnPolicy", venv(instances=4, agents=2, size=6, density=0.1), seed=0, policy_kwargs=own_slot)
     test_env = venv(instances=16, agents=2, size=6, density=0.1, seed=123)
     obs = test_env.reset()
     labels = GreedyPolicy(test_env).actions()  # deterministic labels: ties by action order

@@ -254,7 +254,7 @@ def test_a_safely_loaded_model_trains_and_predicts_on_more_rows(tmp_path) -> Non
     model = SACHA.load(path, env=venv)
     model.learn(30, reset_num_timesteps=False)
     actions, state = model.predict(venv.reset(), deterministic=True)
-    assert actions.shape == (9,) and state.shape == (9, 16) and np.isfinite(state).all()
+    assert actions.shape == (9,) and state.shape == (9, model.policy.hidden_size) and np.isfinite(state).all()
 
 
 # ------------------------------------------------------------------ train -i leaves nothing behind

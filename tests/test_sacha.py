@@ -125,7 +125,7 @@ def test_paper_preset_has_the_authors_widths() -> None:
     encoder = model.policy.actor.extractor.encoder
     assert encoder.cnn[0].out_channels == PRESETS["paper"]["channels"] == 128
     assert sum(1 for m in encoder.cnn if m.__class__.__name__ == "ResidualBlock") == 3
-    assert model.policy.hidden_size == 256
+    assert model.policy.actor.extractor.memory.hidden_size == 256  # the GRU width
 
 
 def test_same_seed_gives_the_same_weights() -> None:
@@ -224,7 +224,7 @@ def test_critic_memory_option_reads_only_the_agents_own_memory(tmp_path) -> None
     obs = to_observation(model.get_env().reset(), model.device)
     rows = obs.fov.shape[0]
     actions = th.randint(0, 5, (rows,))
-    memory = th.randn(rows, model.policy.hidden_size)
+    memory = th.randn(rows, model.policy.actor.extractor.features_dim)  # the agent's own-slot memory
     with th.no_grad():
         base = model.critic(obs, neighbor_action_onehot(actions, obs), memory)
         changed = memory.clone()
@@ -286,12 +286,14 @@ def test_permuting_agents_permutes_outputs(policy: str) -> None:
     inverse = th.argsort(perm)
     remapped = th.where(obs.neighbor_rows >= 0, inverse[obs.neighbor_rows.clamp(min=0)], obs.neighbor_rows)
     permuted = MultiAgentObservation(obs.fov[perm], obs.slot_mask[perm], remapped[perm], obs.group[perm], obs.position[perm])
-    hidden = th.randn(n, model.policy.hidden_size)
-    with th.no_grad():
+    with th.no_grad():  # two steps, so that the second one reads the memory the first one left
+        _, hidden = model.actor(obs, None)
+        _, hidden_p = model.actor(permuted, None)
         logits, memory = model.actor(obs, hidden)
-        logits_p, memory_p = model.actor(permuted, hidden[perm])
+        logits_p, memory_p = model.actor(permuted, hidden_p)
     th.testing.assert_close(logits_p, logits[perm], rtol=1e-5, atol=1e-5)
-    th.testing.assert_close(memory_p, memory[perm], rtol=1e-5, atol=1e-5)
+    slot_memories = slice(0, model.policy.hidden_size - obs.fov.shape[1])  # the slot identities depend on the numbering
+    th.testing.assert_close(memory_p[:, slot_memories], memory[perm][:, slot_memories], rtol=1e-5, atol=1e-5)
     actions = th.randint(0, 5, (n,))
     expected = critic_q(model, obs, actions)[:, perm]
     th.testing.assert_close(critic_q(model, permuted, actions[perm]), expected, rtol=1e-5, atol=1e-5)
@@ -380,7 +382,7 @@ def test_target_actor_is_a_polyak_copy_used_for_the_td_target(tmp_path) -> None:
     loaded = SACHA.load(tmp_path / "m.zip")
     for a, b in zip(loaded.policy.actor_target.parameters(), target.parameters()):
         np.testing.assert_array_equal(a.detach().numpy(), b.detach().numpy())
-    assert small_model().policy.actor_target is None
+    assert small_model(policy_kwargs={"features_extractor_kwargs": SMALL, "target_actor": False}).policy.actor_target is None
 
 
 def test_attention_residual_option_removes_the_residual_and_layernorm_from_actor_and_critic(tmp_path) -> None:
@@ -393,7 +395,9 @@ def test_attention_residual_option_removes_the_residual_and_layernorm_from_actor
     plain = small_model(policy_kwargs={"features_extractor_kwargs": {**SMALL, "attention_residual": False}})
     names = [name for name, _ in plain.policy.named_parameters()]
     assert not any(".norm." in name for name in names)
-    assert any(".norm." in name for name, _ in small_model().policy.named_parameters())
+    residual = small_model(policy_kwargs={"features_extractor_kwargs": {**SMALL, "attention_residual": True}})
+    assert any(".norm." in name for name, _ in residual.policy.named_parameters())
+    assert not any(".norm." in name for name, _ in small_model().policy.named_parameters())  # the paper's plain sum
     plain.learn(60)
     plain.save(tmp_path / "plain.zip")
     assert not any(".norm." in name for name, _ in SACHA.load(tmp_path / "plain.zip").policy.named_parameters())

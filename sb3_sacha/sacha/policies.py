@@ -149,11 +149,39 @@ def _check_memory_and_flags(state: Any, episode_start: Any, deterministic: Any, 
             raise ValueError(f"{name} has shape {tuple(got)}, expected ({rows},): one flag per row")
 
 
+#: how the actor's GRU memory is laid out: ``"every_slot"`` (the paper: a GRU after the encoder of every slot, one
+#: memory per (agent, slot) that follows the neighbour occupying the slot) or ``"own_slot"`` (one memory per agent)
+SLOT_MEMORIES = ("every_slot", "own_slot")
+
+
+def slot_identities(obs: MultiAgentObservation) -> th.Tensor:
+    """(B, K) float: who occupies each slot, as the neighbour's row minus the agent's own row (0 for the agent itself
+    and for empty slots). Row offsets within an instance survive any renumbering that keeps instances whole."""
+    offsets = (obs.neighbor_rows - obs.neighbor_rows[:, :1]).float()
+    return offsets * (obs.neighbor_rows >= 0).float()
+
+
+def align_slot_memory(memory: th.Tensor, previous: th.Tensor, current: th.Tensor, slot_mask: th.Tensor) -> th.Tensor:
+    """Move each slot's memory to the slot its neighbour occupies now.
+
+    :param memory: (B, K, D) per-slot memory after the previous observation (zero in empty slots).
+    :param previous: (B, K) slot identities of the previous observation (:func:`slot_identities`).
+    :param current: (B, K) slot identities of the current observation.
+    :param slot_mask: (B, K) 1 where the current slot holds an agent.
+    :return: (B, K, D): slot k carries the memory of the neighbour now in slot k, zero for a newcomer and empty slots.
+    """
+    match = (current.unsqueeze(-1) == previous.unsqueeze(1)).float() * slot_mask.unsqueeze(-1)
+    return th.bmm(match, memory)
+
+
 class HeuristicAttentionExtractor(BaseFeaturesExtractor):
     """The actor's observation encoder: shared conv encoder per slot, GRU memory, masked multi-head attention.
 
-    ``o_i`` is the sum of the attended slot features (Section IV-C). The GRU runs on the agent's own slot, so the
-    memory is per agent; it persists across steps (passed in and out explicitly) and resets at episode start.
+    ``o_i`` is the sum of the attended slot features (Section IV-C). With ``slot_memory="every_slot"`` (the paper's
+    "convolutional layers followed by a GRU" for every slot) each (agent, slot) pair has a memory that follows the
+    neighbour occupying the slot from step to step (a neighbour that enters the field of view starts from zero);
+    with ``"own_slot"`` the GRU runs on the agent's own slot only. The memory persists across steps (passed in and
+    out explicitly, see :attr:`hidden_size`) and resets at episode start.
 
     :param observation_space: the AgentVecEnv row space (a Dict with ``fov`` of shape (K, 3, L, L)).
     :param features_dim: size of slot encodings, memory and ``o_i``.
@@ -163,6 +191,7 @@ class HeuristicAttentionExtractor(BaseFeaturesExtractor):
     :param memory: use the GRU memory.
     :param attention_residual: residual connection and LayerNorm around the attention (not in the paper; see
         :class:`~sb3_sacha.common.layers.SlotAttention`); the critic follows the actor's setting.
+    :param slot_memory: one of :data:`SLOT_MEMORIES`.
     """
 
     def __init__(
@@ -173,27 +202,50 @@ class HeuristicAttentionExtractor(BaseFeaturesExtractor):
         residual_blocks: int = 0,
         num_heads: int = 2,
         memory: bool = True,
-        attention_residual: bool = True,
+        attention_residual: bool = False,
+        slot_memory: str = "every_slot",
     ) -> None:
+        if slot_memory not in SLOT_MEMORIES:
+            raise ValueError(f"slot_memory must be one of {SLOT_MEMORIES}, got {slot_memory!r}")
         super().__init__(observation_space, features_dim)
         side = observation_space["fov"].shape[-1]
+        self.slots = int(observation_space["fov"].shape[0])
+        self.slot_memory = slot_memory
         self.encoder = SlotEncoder(side, channels, residual_blocks, features_dim)
         self.memory = nn.GRUCell(features_dim, features_dim) if memory else None
         self.attention = SlotAttention(features_dim, num_heads, attention_residual)
 
     @property
     def hidden_size(self) -> int:
-        return self.features_dim if self.memory is not None else 0
+        """Size of one row's memory state: D (``own_slot``), or K x D slot memories and the K slot identities they
+        were computed for (``every_slot``); 0 without memory."""
+        if self.memory is None:
+            return 0
+        return self.features_dim if self.slot_memory == "own_slot" else self.slots * (self.features_dim + 1)
+
+    def agent_memory(self, state: th.Tensor) -> th.Tensor:
+        """(B, D): the memory of the agent's own slot in a (B, hidden_size) state."""
+        return state[:, : self.features_dim]
 
     def forward_memory(self, obs: MultiAgentObservation, hidden: th.Tensor | None) -> tuple[th.Tensor, th.Tensor | None]:
-        """Return ``o_i`` (B, D) and the next memory state (B, D) (None without memory)."""
+        """Return ``o_i`` (B, D) and the next memory state (B, hidden_size) (None without memory)."""
         tokens = self.encoder(obs.fov)
         next_hidden = None
-        if self.memory is not None:
+        if self.memory is not None and self.slot_memory == "own_slot":
             if hidden is None:
                 hidden = tokens.new_zeros(tokens.shape[0], self.features_dim)
             next_hidden = self.memory(tokens[:, 0], hidden)
             tokens = th.cat([next_hidden.unsqueeze(1), tokens[:, 1:]], dim=1)
+        elif self.memory is not None:
+            rows, slots, dim = tokens.shape
+            identity = slot_identities(obs)
+            previous = tokens.new_zeros(rows, slots, dim)
+            if hidden is not None:
+                previous = align_slot_memory(hidden[:, : slots * dim].reshape(rows, slots, dim), hidden[:, slots * dim:],
+                                             identity, obs.slot_mask)
+            memory = self.memory(tokens.reshape(rows * slots, dim), previous.reshape(rows * slots, dim))
+            tokens = memory.reshape(rows, slots, dim) * obs.slot_mask.unsqueeze(-1)
+            next_hidden = th.cat([tokens.reshape(rows, slots * dim), identity], dim=1)
         return self.attention(tokens, obs.slot_mask), next_hidden
 
     def forward(self, observations: dict[str, th.Tensor]) -> th.Tensor:  # type: ignore[override]
@@ -205,18 +257,31 @@ def mlp(in_dim: int, hidden: int, out_dim: int) -> nn.Sequential:
     return nn.Sequential(nn.Linear(in_dim, hidden), nn.ReLU(), nn.Linear(hidden, out_dim))
 
 
+#: what the SACHA(C) decoder reads: ``"both"`` (o_i and its GCN output ô_i side by side) or ``"communicated"`` (ô_i)
+DECODER_INPUTS = ("both", "communicated")
+#: what the critic's slot k encodes: ``"own_window"`` (member k's heuristic map in agent i's window, slot k of o_i)
+#: or ``"members"`` (member k's own observation of itself: slot 0 of o_k, its own map in its own window)
+CRITIC_OBSERVATIONS = ("own_window", "members")
+
+
 class SACHAActor(nn.Module):
-    """Policy network: features extractor, optional GCN communication (Eq. 2), decoder to 5 action logits."""
+    """Policy network: features extractor, optional GCN communication (Eq. 2), decoder to 5 action logits.
+
+    :param decoder_input: one of :data:`DECODER_INPUTS` (with communication only).
+    """
 
     def __init__(self, extractor: HeuristicAttentionExtractor, communication: bool = False, gcn_layers: int = 2,
-                 gcn_activation: type[nn.Module] = nn.Sigmoid) -> None:
+                 gcn_activation: type[nn.Module] = nn.Sigmoid, decoder_input: str = "both") -> None:
         super().__init__()
+        if decoder_input not in DECODER_INPUTS:
+            raise ValueError(f"decoder_input must be one of {DECODER_INPUTS}, got {decoder_input!r}")
         self.extractor = extractor
         dim = extractor.features_dim
         self.radius = extractor._observation_space["fov"].shape[-1] // 2
         self.communication = GraphConvolution(dim, gcn_layers, gcn_activation) if communication else None
-        # with communication the decoder reads o_i and its GCN output o^_i side by side (docs/algorithm.md)
-        self.decoder = mlp(2 * dim if communication else dim, dim, N_ACTIONS)
+        self.decoder_input = decoder_input
+        both = communication and decoder_input == "both"
+        self.decoder = mlp(2 * dim if both else dim, dim, N_ACTIONS)
 
     def forward(self, obs: MultiAgentObservation, hidden: th.Tensor | None) -> tuple[th.Tensor, th.Tensor | None]:
         """Return action logits (B, 5) and the next memory state."""
@@ -225,14 +290,16 @@ class SACHAActor(nn.Module):
             if bool((obs.position < 0).any()):
                 raise ValueError("the communication policy needs the rows' positions: use an AgentVecEnv observation")
             adjacency = observation_graph(obs.position, obs.group, self.radius)
-            features = th.cat([features, self.communication(features, adjacency)], dim=-1)
+            messages = self.communication(features, adjacency)
+            features = th.cat([features, messages], dim=-1) if self.decoder_input == "both" else messages
         return self.decoder(features), next_hidden
 
 
 class AgentCentredCritic(nn.Module):
     """Q_i(o_i, ., a_N(i)) in R^5 from agent i's subgroup only (Section IV-C/E).
 
-    Each slot k of i's observation (member k's heuristic map in i's window) is encoded; the tokens of the other
+    Each member k of i's subgroup is one token: slot k of i's observation (member k's heuristic map in i's window,
+    ``observation="own_window"``) or member k's own observation of itself (``"members"``); the tokens of the other
     members carry their one-hot actions; multi-head attention combines them and the decoder outputs one Q-value
     per own action, so the counterfactual baseline (Eq. 6) costs one forward pass. ``n_critics`` heads (twin
     critics) share the slot encoder.
@@ -240,8 +307,11 @@ class AgentCentredCritic(nn.Module):
 
     def __init__(self, fov_size: int, features_dim: int = 128, channels: int = 32, residual_blocks: int = 0,
                  num_heads: int = 2, n_critics: int = 2, shared_encoder: SlotEncoder | None = None,
-                 memory_size: int = 0, attention_residual: bool = True) -> None:
+                 memory_size: int = 0, attention_residual: bool = False, observation: str = "own_window") -> None:
         super().__init__()
+        if observation not in CRITIC_OBSERVATIONS:
+            raise ValueError(f"critic_observation must be one of {CRITIC_OBSERVATIONS}, got {observation!r}")
+        self.observation = observation
         # a shared encoder (the actor's) is used detached and kept out of this module's parameters
         self._shared_encoder = (shared_encoder,) if shared_encoder is not None else None
         self.encoder = SlotEncoder(fov_size, channels, residual_blocks, features_dim) if shared_encoder is None else None
@@ -255,13 +325,16 @@ class AgentCentredCritic(nn.Module):
     def forward(self, obs: MultiAgentObservation, neighbor_actions: th.Tensor, memory: th.Tensor | None = None) -> th.Tensor:
         """neighbor_actions (B, K, 5) one-hot (zero for slot 0 and empty slots) -> (n_critics, B, 5).
 
-        ``memory`` (B, H): the agent's actor memory after this observation, needed when the critic reads it.
+        ``memory`` (B, D): the agent's own actor memory after this observation, needed when the critic reads it.
         """
+        fov = obs.fov
+        if self.observation == "members":  # member k's own map (slot 0 of its row), all members' rows in the batch
+            fov = obs.fov[obs.neighbor_rows.clamp(min=0), 0] * obs.slot_mask[:, :, None, None, None]
         if self._shared_encoder is not None:
             with th.no_grad():
-                encoded = self._shared_encoder[0](obs.fov)
+                encoded = self._shared_encoder[0](fov)
         else:
-            encoded = self.encoder(obs.fov)
+            encoded = self.encoder(fov)
         if self.memory is not None:
             if memory is None:
                 raise ValueError("this critic reads the agent's memory: pass memory=")
@@ -282,6 +355,30 @@ def neighbor_action_onehot(actions: th.Tensor, obs: MultiAgentObservation) -> th
     return onehot
 
 
+#: the policy options whose defaults follow the paper, with their values today and in models saved before a model
+#: recorded them (its ``policy_kwargs`` lacking them): :func:`with_architecture` writes them out explicitly
+ARCHITECTURE = {"target_actor": True, "attention_residual": False, "slot_memory": "every_slot"}
+LEGACY_ARCHITECTURE = {"target_actor": False, "attention_residual": True, "slot_memory": "own_slot"}
+EXTRACTOR_OPTIONS = ("attention_residual", "slot_memory")
+
+
+def with_architecture(policy_kwargs: Mapping[str, Any] | None, values: Mapping[str, Any] = ARCHITECTURE) -> dict[str, Any]:
+    """``policy_kwargs`` with each option of :data:`ARCHITECTURE` it leaves unset set to its value in ``values``.
+
+    SACHA saves the result, so a model file says which architecture it has even after a default changes; a file
+    saved before that (without the keys) is completed with :data:`LEGACY_ARCHITECTURE` when loaded.
+    """
+    kwargs = dict(policy_kwargs or {})
+    kwargs.setdefault("target_actor", values["target_actor"])
+    extractor_class = kwargs.get("features_extractor_class", HeuristicAttentionExtractor)
+    if isinstance(extractor_class, type) and issubclass(extractor_class, HeuristicAttentionExtractor):
+        extractor = dict(kwargs.get("features_extractor_kwargs") or {})
+        for key in EXTRACTOR_OPTIONS:
+            extractor.setdefault(key, values[key])
+        kwargs["features_extractor_kwargs"] = extractor
+    return kwargs
+
+
 class SACHAPolicy(BasePolicy):
     """Actor, twin agent-centred critics and their Polyak target; ``predict`` carries the GRU memory in ``state``.
 
@@ -290,6 +387,8 @@ class SACHAPolicy(BasePolicy):
     :param share_features_extractor: give the critic the actor's slot encoder (detached) instead of its own.
     :param target_actor: keep a Polyak-averaged copy of the actor (the paper's θ̄) for the TD target of Eq. 3.
     :param critic_memory: the critic also reads the agent's own actor memory (its observation history, detached).
+    :param critic_observation: what the critic encodes of each subgroup member (:data:`CRITIC_OBSERVATIONS`).
+    :param decoder_input: what the SACHA(C) decoder reads (:data:`DECODER_INPUTS`).
     :param anchor_actor: keep a frozen copy of the actor, the anchor of SACHA's ``anchor_coef`` (set by SACHA).
     """
 
@@ -306,8 +405,10 @@ class SACHAPolicy(BasePolicy):
         gcn_layers: int = 2,
         gcn_activation: type[nn.Module] = nn.Sigmoid,
         share_features_extractor: bool = False,
-        target_actor: bool = False,
+        target_actor: bool = True,
         critic_memory: bool = False,
+        critic_observation: str = "own_window",
+        decoder_input: str = "both",
         anchor_actor: bool = False,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
@@ -333,12 +434,14 @@ class SACHAPolicy(BasePolicy):
         self.share_features_extractor = share_features_extractor
         self.target_actor = target_actor
         self.critic_memory = critic_memory
+        self.critic_observation = critic_observation
+        self.decoder_input = decoder_input
         self.anchor_actor = anchor_actor
         self._build(lr_schedule)
 
     def _build(self, lr_schedule: Schedule) -> None:
         extractor = self.features_extractor_class(self.observation_space, **self.features_extractor_kwargs)
-        self.actor = SACHAActor(extractor, self.communication, self.gcn_layers, self.gcn_activation)
+        self.actor = SACHAActor(extractor, self.communication, self.gcn_layers, self.gcn_activation, self.decoder_input)
         self.actor_target: SACHAActor | None = None
         if self.target_actor:
             self.actor_target = copy.deepcopy(self.actor)
@@ -354,7 +457,8 @@ class SACHAPolicy(BasePolicy):
         shared = self.actor.extractor.encoder if self.share_features_extractor else None
         if self.critic_memory and not self.hidden_size:
             raise ValueError("critic_memory needs an actor with memory")
-        critic_kwargs["memory_size"] = self.hidden_size if self.critic_memory else 0
+        critic_kwargs["memory_size"] = self.actor.extractor.features_dim if self.critic_memory else 0
+        critic_kwargs["observation"] = self.critic_observation
         self.critic = AgentCentredCritic(side, n_critics=self.n_critics, shared_encoder=shared, **critic_kwargs)
         self.critic_target = AgentCentredCritic(side, n_critics=self.n_critics, shared_encoder=shared, **critic_kwargs)
         self.critic_target.load_state_dict(self.critic.state_dict())
@@ -387,6 +491,8 @@ class SACHAPolicy(BasePolicy):
             share_features_extractor=self.share_features_extractor,
             target_actor=self.target_actor,
             critic_memory=self.critic_memory,
+            critic_observation=self.critic_observation,
+            decoder_input=self.decoder_input,
             anchor_actor=self.anchor_actor,
             optimizer_class=self.optimizer_class,
             optimizer_kwargs=self.optimizer_kwargs,

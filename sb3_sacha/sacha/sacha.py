@@ -27,7 +27,14 @@ from sb3_sacha.envs.registration import make_pomapf
 from sb3_sacha.envs.vec_env import AgentVecEnv
 from sb3_sacha.sacha import losses
 from sb3_sacha.sacha.imitation import DAggerSettings, Expert, behaviour_clone
-from sb3_sacha.sacha.policies import AttnCommPolicy, AttnPolicy, SACHAPolicy, neighbor_action_onehot
+from sb3_sacha.sacha.policies import (
+    LEGACY_ARCHITECTURE,
+    AttnCommPolicy,
+    AttnPolicy,
+    SACHAPolicy,
+    neighbor_action_onehot,
+    with_architecture,
+)
 
 SelfSACHA = TypeVar("SelfSACHA", bound="SACHA")
 ACTOR_LOSSES = ("expected", "counterfactual", "forward_kl")
@@ -192,8 +199,9 @@ class SACHA(OffPolicyAlgorithm):
         or ``"auto"``: linear from 0.3 ln(5) to 0.03 ln(5) over ``learn()`` (docs/algorithm.md).
     :param gamma: discount of the TD target (Eq. 3); 0.95 by default, measured against SB3's 0.99 (docs/algorithm.md).
         The environment's own ``gamma`` is the gamma of the reward shaping (Eq. 1).
-    :param actor_loss: ``"forward_kl"`` (default: cross-entropy from the critic's Boltzmann policy softmax(Q/alpha)),
-        ``"expected"`` (discrete SAC's exact expectation, the reverse KL) or ``"counterfactual"`` (Eq. 5 with Eq. 6).
+    :param actor_loss: ``"counterfactual"`` (default: the paper's Eq. 5 with the counterfactual baseline of Eq. 6),
+        ``"expected"`` (discrete SAC's exact expectation, the reverse KL) or ``"forward_kl"`` (cross-entropy from the
+        critic's Boltzmann policy softmax(Q/alpha)); docs/algorithm.md.
     :param target_update_interval: gradient steps between Polyak updates of the target critic.
     :param greedy_rollouts: fraction of the instances whose agents act by the argmax during rollouts (the others
         sample), so that the replay holds the states where the deterministic policy stalls; 0.25 by default, measured
@@ -238,7 +246,7 @@ class SACHA(OffPolicyAlgorithm):
         gradient_steps: int = 1,
         ent_coef: str | float = "auto_0.05",
         target_entropy: str | float = "auto",
-        actor_loss: str = "forward_kl",
+        actor_loss: str = "counterfactual",
         target_update_interval: int = 1,
         n_steps: int = 1,
         greedy_rollouts: float = 0.25,
@@ -277,7 +285,7 @@ class SACHA(OffPolicyAlgorithm):
             gradient_steps,
             replay_buffer_class=MultiAgentReplayBuffer,
             replay_buffer_kwargs=replay_buffer_kwargs,
-            policy_kwargs=policy_kwargs,
+            policy_kwargs=with_architecture(policy_kwargs),
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
             verbose=verbose,
@@ -425,13 +433,16 @@ class SACHA(OffPolicyAlgorithm):
             self.ent_coef_optimizer.zero_grad()
             ent_coef_loss.backward()
             self.ent_coef_optimizer.step()
-        memory = next_hidden.detach() if next_hidden is not None else None  # the agent's memory after obs
+        # the agent's own memory after obs (read by the critic with critic_memory)
+        memory = self.actor.extractor.agent_memory(next_hidden.detach()) if next_hidden is not None else None
         if data.next_hidden is not None and next_hidden is not None:
             next_hidden = data.next_hidden  # n-step returns: the stored memory before the bootstrap observation
         with th.no_grad():
             # the paper's target actor θ̄ when the policy keeps one (memory input from the online actor)
             next_actor = self.actor_target if self.actor_target is not None else self.actor
             next_logits, next_memory = next_actor(next_obs, next_hidden.detach() if next_hidden is not None else None)
+            if next_memory is not None:
+                next_memory = self.actor.extractor.agent_memory(next_memory)
             next_log_probs = F.log_softmax(next_logits, dim=-1)
             # neighbours' next actions drawn from the current policy (rows of one step are all in the batch)
             next_actions = th.distributions.Categorical(logits=next_logits).sample()
@@ -547,14 +558,17 @@ class SACHA(OffPolicyAlgorithm):
 
         if trusted:
             objects = dict(custom_objects or {})
-            stored = None
-            if env is not None and "observation_space" not in objects:
-                data, _, _ = load_from_zip_file(reader(), device="cpu", custom_objects=objects)
-                stored = (data or {}).get("observation_space")
+            data, _, _ = load_from_zip_file(reader(), device="cpu", custom_objects=objects)
+            stored = (data or {}).get("observation_space")
+            if "policy_kwargs" not in objects:
+                objects["policy_kwargs"] = (data or {}).get("policy_kwargs")
         else:  # keyword arguments replace their fields after loading (as in SB3): those are not read from the file
             given = {key: value for key, value in kwargs.items() if key in raw}
             objects = safe_load.safe_custom_objects(raw, label, {**given, **(custom_objects or {})})
             stored = objects.get("observation_space")
+        policy_kwargs = objects.get("policy_kwargs", raw.get("policy_kwargs"))
+        if isinstance(policy_kwargs, dict):  # a file from before the options were recorded: the values it was built with
+            objects["policy_kwargs"] = with_architecture(policy_kwargs, LEGACY_ARCHITECTURE)
         trained_norm = objects.get("heuristic_norm", raw.get("heuristic_norm"))
         if env is not None:
             env = as_agent_vec_env(env)
