@@ -18,9 +18,9 @@ from typing import Any
 
 from sb3_sacha.cli import OneLineParser
 from sb3_sacha.cli_types import int_list, map_name_list, positive_int
+from sb3_sacha.common.atomic import OutputError, atomic_file, check_writable, keep_in_temp
 from sb3_sacha.envs.config import DEFAULT_VERTEX_CONFLICTS, HEURISTIC_NORMS, VERTEX_CONFLICT_RULES
 from sb3_sacha.envs.maps import MAPS_PATH_ENV, SCEN_PATH_ENV, find_scen_files, read_scen, search_dirs
-from sb3_sacha.evaluation.atomic import OutputError, atomic_file, check_writable, keep_in_temp
 from sb3_sacha.evaluation.paper import PAPER_AGENTS, PAPER_MAPS, paper_max_steps
 from sb3_sacha.evaluation.policies import SHIELDS, PolicySource, execution_mode_default, resolve_policy
 from sb3_sacha.evaluation.report import format_table, plot_results, require_matplotlib

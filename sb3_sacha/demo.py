@@ -23,20 +23,20 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_sacha.baselines import GreedyPolicy
 from sb3_sacha.cli import OneLineParser
+from sb3_sacha.common.atomic import check_writable, keep_in_temp
 from sb3_sacha.common.callbacks import TimeLimitCallback, finished_episodes
 from sb3_sacha.envs import AgentVecEnv, make_pomapf
 from sb3_sacha.envs.maps import MAPS_PATH_ENV, find_scen_files, load_map, read_scen, resolve_data_file
 from sb3_sacha.envs.pomapf import POMAPFEnv
 from sb3_sacha.envs.rendering import render_ansi, render_rgb, save_image
-from sb3_sacha.evaluation.atomic import check_writable, keep_in_temp
 from sb3_sacha.evaluation.paper import paper_max_steps
 from sb3_sacha.evaluation.policies import resolve_policy
 from sb3_sacha.evaluation.runner import Setting, check_settings, run_setting
 
 #: seconds of training (after learning_starts) used to measure the speed that sizes the --minutes budget
 CALIBRATION_SECONDS = 20.0
-#: the unseen evaluation instances of the training demo are drawn with seed + this offset
-EVAL_SEED_OFFSET = 10_000
+#: the training demo draws the unseen instances it evaluates on with ``--seed`` + this offset
+UNSEEN_INSTANCES_SEED_OFFSET = 10_000
 #: rows of the planning demo: label -> (policy, shield)
 DEMO_POLICIES: dict[str, tuple[str | None, str | None]] = {
     "SACHA": (None, None),  # None: the --model
@@ -324,7 +324,7 @@ def save_learning_curve(path: str, points: list[tuple[int, float]]) -> bool:
 
 def training_demo(args: argparse.Namespace) -> list[dict[str, Any]]:
     """The training demo; returns the evaluation metrics of its policy (SACHA deterministic, or greedy)."""
-    eval_seed = args.seed + EVAL_SEED_OFFSET
+    eval_seed = args.seed + UNSEEN_INSTANCES_SEED_OFFSET
     policies: dict[str, tuple[Callable[[AgentVecEnv], Policy], bool]] = {"greedy baseline": (GreedyPolicy, True)}
     curve: list[tuple[int, float]] = []
     if args.policy == "sacha":

@@ -18,11 +18,12 @@ import numpy as np
 
 from sb3_sacha.cli import OneLineParser
 from sb3_sacha.cli_types import agent_index, positive_float, positive_int
+from sb3_sacha.common.atomic import OutputError, atomic_file, check_writable, keep_in_temp
+from sb3_sacha.common.validation import check_positive_int
 from sb3_sacha.envs.config import DEFAULT_VERTEX_CONFLICTS, HEURISTIC_NORMS, VERTEX_CONFLICT_RULES
 from sb3_sacha.envs.maps import load_map, read_scen
 from sb3_sacha.envs.pomapf import POMAPFEnv
 from sb3_sacha.envs.rendering import BACKGROUND, FOV_BACKGROUND, OBSTACLE, agent_colors, goal_colors, render_rgb
-from sb3_sacha.evaluation.atomic import OutputError, atomic_file, check_writable, keep_in_temp
 from sb3_sacha.evaluation.paper import paper_max_steps
 from sb3_sacha.evaluation.policies import (
     SHIELDS,
@@ -176,8 +177,7 @@ def render_episode(policy_or_name: Any, env: POMAPFEnv, out: str | os.PathLike, 
     out = Path(out)
     if out.suffix.lower() not in FORMATS:
         raise ValueError(f"{out}: unknown picture format {out.suffix!r}; use one of {', '.join(FORMATS)}")
-    if isinstance(cell_size, bool) or not isinstance(cell_size, (int, np.integer)) or cell_size < 1:
-        raise ValueError(f"cell_size must be a positive integer, got {cell_size!r}")
+    check_positive_int("cell_size", cell_size)
     if isinstance(fps, bool) or not isinstance(fps, (int, float, np.number)) or not math.isfinite(fps) or fps <= 0:
         raise ValueError(f"fps must be a positive finite number, got {fps!r}")
     if fov_agent is not None and not 0 <= fov_agent < env.num_agents:

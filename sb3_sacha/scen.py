@@ -15,9 +15,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import NoReturn
 
+from sb3_sacha.common.atomic import atomic_dir
 from sb3_sacha.envs.maps import MAPS_PATH_ENV, ScenarioFile, _map_stem
 from sb3_sacha.envs.scenarios import DEFAULT_LABEL, check_label, format_scen, generate_scenarios, scen_filename
-from sb3_sacha.evaluation.atomic import atomic_dir
 
 __all__ = ["build_parser", "main"]
 

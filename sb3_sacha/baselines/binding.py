@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -13,7 +13,7 @@ from sb3_sacha.envs.engine import Instance
 from sb3_sacha.envs.pomapf import POMAPFEnv
 from sb3_sacha.envs.vec_env import AgentVecEnv
 
-__all__ = ["InstanceView", "instance_views", "unwrap_env"]
+__all__ = ["BoundPolicy", "InstanceView", "ScriptedPolicy", "instance_views", "unwrap_env"]
 
 
 def unwrap_env(env: Any, owner: str) -> POMAPFEnv | AgentVecEnv:
@@ -53,3 +53,56 @@ def instance_views(env: POMAPFEnv | AgentVecEnv) -> Iterator[InstanceView]:
     for b, (inst, start) in enumerate(zip(batch.world.instances, batch.world.row_starts)):
         rows = slice(int(start), int(start) + inst.num_agents)
         yield InstanceView(b, rows, inst, positions[rows], int(batch.steps[b]))
+
+
+class BoundPolicy:
+    """Base of the policies that read the state of the environment they are bound to and plan instance by instance.
+
+    It unwraps ``env`` (:func:`unwrap_env`, the TypeError naming the subclass) and keeps ``seed`` (an int; None
+    draws one) and a running generator seeded with it. The observation a bound policy is given is not what it
+    plans from, so it must be bound to the environment that produced that observation.
+
+    :param env: a :class:`~sb3_sacha.envs.POMAPFEnv` (one row per agent) or an :class:`~sb3_sacha.envs.AgentVecEnv`
+        (one row per agent of every sub-environment); gymnasium and VecEnv wrappers around either are unwrapped.
+    :param seed: seed of the policy's random draws.
+    """
+
+    def __init__(self, env: Any, seed: int | None = None) -> None:
+        self.env: POMAPFEnv | AgentVecEnv = unwrap_env(env, type(self).__name__)
+        self.seed = int(np.random.SeedSequence(seed).entropy)  # type: ignore[arg-type]
+        self.rng = np.random.default_rng(self.seed)
+
+    def each_instance(self, plan: Callable[[InstanceView], np.ndarray],
+                      views: Sequence[InstanceView] | None = None) -> np.ndarray:
+        """(rows,) int64: ``plan(view)`` written into the rows of each instance (``views`` defaults to all of them)."""
+        views = list(instance_views(self.env)) if views is None else views
+        out = np.empty(views[-1].rows.stop, dtype=np.int64)
+        for view in views:
+            out[view.rows] = plan(view)
+        return out
+
+
+class ScriptedPolicy(BoundPolicy):
+    """A :class:`BoundPolicy` whose actions depend on the environment's state alone, with SB3's ``predict``.
+
+    A subclass defines :meth:`instance_actions`; :meth:`actions` runs it once per instance and ``predict`` ignores
+    the observation and returns the ``state`` it was given.
+    """
+
+    def instance_actions(self, view: InstanceView, deterministic: bool, episode_start: np.ndarray | None) -> np.ndarray:
+        """(agents,) int64 actions of the instance of ``view``."""
+        raise NotImplementedError
+
+    def actions(self, deterministic: bool = True, episode_start: np.ndarray | None = None) -> np.ndarray:
+        """Actions for the environment's current state: (n,) for a POMAPFEnv, (num_envs,) for an AgentVecEnv."""
+        return self.each_instance(lambda view: self.instance_actions(view, deterministic, episode_start))
+
+    def predict(
+        self,
+        observation: Any,
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """SB3-style ``predict``: ``(actions, state)``; ``observation`` is ignored (see the class docstring)."""
+        return self.actions(deterministic, episode_start), state

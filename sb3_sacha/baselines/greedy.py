@@ -6,14 +6,10 @@ corridors and around other agents' goals; it is the floor that a learned policy 
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
-from sb3_sacha.baselines.binding import instance_views, unwrap_env
+from sb3_sacha.baselines.binding import InstanceView, ScriptedPolicy
 from sb3_sacha.envs.config import ACTION_DELTAS, N_ACTIONS, STAY
-from sb3_sacha.envs.pomapf import POMAPFEnv
-from sb3_sacha.envs.vec_env import AgentVecEnv
 
 __all__ = ["GreedyPolicy", "greedy_actions"]
 
@@ -81,7 +77,7 @@ def greedy_actions(
     return actions.astype(np.int64)
 
 
-class GreedyPolicy:
+class GreedyPolicy(ScriptedPolicy):
     """The greedy shortest-path policy (:func:`greedy_actions`) with an SB3 model's ``predict`` interface.
 
     This is a privileged scripted policy: it reads the environment's state (map, goal distance maps, agent
@@ -94,25 +90,7 @@ class GreedyPolicy:
     :param seed: seed of the random tie breaking used by ``predict(..., deterministic=False)``.
     """
 
-    def __init__(self, env: Any, seed: int | None = None) -> None:
-        self.env: POMAPFEnv | AgentVecEnv = unwrap_env(env, "GreedyPolicy")
-        self.rng = np.random.default_rng(seed)
-
-    def actions(self, deterministic: bool = True) -> np.ndarray:
-        """Greedy actions for the environment's current state: (n,) for a POMAPFEnv, (num_envs,) for an AgentVecEnv."""
-        rng = None if deterministic else self.rng
-        views = list(instance_views(self.env))
-        out = np.empty(views[-1].rows.stop, dtype=np.int64)
-        for view in views:
-            out[view.rows] = greedy_actions(view.instance.grid, view.instance.distances, view.positions, rng=rng)
-        return out
-
-    def predict(
-        self,
-        observation: Any,
-        state: tuple[np.ndarray, ...] | None = None,
-        episode_start: np.ndarray | None = None,
-        deterministic: bool = True,
-    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
-        """SB3-style ``predict``: ``(actions, state)``; ``observation`` is ignored (see the class docstring)."""
-        return self.actions(deterministic), state
+    def instance_actions(self, view: InstanceView, deterministic: bool, episode_start: np.ndarray | None) -> np.ndarray:
+        """Greedy actions of one instance; ties by action order, or at random when not ``deterministic``."""
+        return greedy_actions(view.instance.grid, view.instance.distances, view.positions,
+                              rng=None if deterministic else self.rng)

@@ -23,12 +23,12 @@ from typing import Any
 
 import numpy as np
 
-from sb3_sacha.baselines.binding import InstanceView, instance_views, unwrap_env
+from sb3_sacha.baselines.binding import BoundPolicy, InstanceView, ScriptedPolicy
 from sb3_sacha.envs.config import ACTION_DELTAS, N_ACTIONS
 from sb3_sacha.envs.kernels import HAVE_NUMBA, numba
 
-__all__ = ["PIBTPolicy", "PIBTPriorities", "initial_priorities", "pibt_actions", "step_rng", "update_priorities",
-           "usable_actions"]
+__all__ = ["PIBTPolicy", "PIBTPriorities", "PrioritisedPolicy", "initial_priorities", "pibt_actions", "step_rng",
+           "update_priorities", "usable_actions"]
 
 _DELTAS = np.array(ACTION_DELTAS, dtype=np.int64)  # (5, 2) in action order, STAY last
 
@@ -255,7 +255,27 @@ def step_rng(seed: int, view: InstanceView, stream: int = 0) -> np.random.Genera
     return np.random.default_rng([seed, view.index, view.step, stream])
 
 
-class PIBTPolicy:
+class PrioritisedPolicy(BoundPolicy):
+    """A :class:`~sb3_sacha.baselines.binding.BoundPolicy` that plans with PIBT's dynamic priorities.
+
+    The priorities follow the environment's episodes (:class:`PIBTPriorities`). :meth:`planning_inputs` gives the
+    priorities and the tie-breaking generator of one instance: with ``deterministic=True`` both draw from
+    generators keyed by ``(seed, instance, step)`` (:func:`step_rng`), so a state gives the same plan at every
+    call; otherwise from the policy's running generator.
+    """
+
+    def __init__(self, env: Any, seed: int | None = None) -> None:
+        super().__init__(env, seed)
+        self.priorities = PIBTPriorities()
+
+    def planning_inputs(self, view: InstanceView, deterministic: bool,
+                        episode_start: np.ndarray | None) -> tuple[np.ndarray, np.random.Generator]:
+        """(priorities (agents,), tie-breaking generator) of the instance of ``view``."""
+        priorities = self.priorities(view, episode_start, step_rng(self.seed, view, 1) if deterministic else self.rng)
+        return priorities, step_rng(self.seed, view) if deterministic else self.rng
+
+
+class PIBTPolicy(ScriptedPolicy, PrioritisedPolicy):
     """PIBT (:func:`pibt_actions`) with an SB3 model's ``predict`` interface and per-agent dynamic priorities.
 
     Like :class:`~sb3_sacha.baselines.GreedyPolicy`, this is a privileged scripted policy. It reads the
@@ -274,29 +294,7 @@ class PIBTPolicy:
     :param seed: seed of the tie breaks; None draws one.
     """
 
-    def __init__(self, env: Any, seed: int | None = None) -> None:
-        self.env = unwrap_env(env, "PIBTPolicy")
-        self.seed = int(np.random.SeedSequence(seed).entropy)  # type: ignore[arg-type]
-        self.rng = np.random.default_rng(self.seed)
-        self.priorities = PIBTPriorities()
-
-    def actions(self, deterministic: bool = True, episode_start: np.ndarray | None = None) -> np.ndarray:
-        """PIBT actions for the environment's current state: (n,) for a POMAPFEnv, (num_envs,) for an AgentVecEnv."""
-        views = list(instance_views(self.env))
-        out = np.empty(views[-1].rows.stop, dtype=np.int64)
-        for view in views:
-            priorities = self.priorities(view, episode_start, step_rng(self.seed, view, 1) if deterministic else self.rng)
-            rng = step_rng(self.seed, view) if deterministic else self.rng
-            inst = view.instance
-            out[view.rows] = pibt_actions(inst.grid, inst.distances, view.positions, priorities, rng=rng)
-        return out
-
-    def predict(
-        self,
-        observation: Any,
-        state: tuple[np.ndarray, ...] | None = None,
-        episode_start: np.ndarray | None = None,
-        deterministic: bool = True,
-    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
-        """SB3-style ``predict``: ``(actions, state)``; ``observation`` is ignored (see the class docstring)."""
-        return self.actions(deterministic, episode_start), state
+    def instance_actions(self, view: InstanceView, deterministic: bool, episode_start: np.ndarray | None) -> np.ndarray:
+        """PIBT's actions of one instance."""
+        priorities, rng = self.planning_inputs(view, deterministic, episode_start)
+        return pibt_actions(view.instance.grid, view.instance.distances, view.positions, priorities, rng=rng)

@@ -25,17 +25,42 @@ Choices, where the paper leaves room:
 
 from __future__ import annotations
 
-from typing import Any
+import sys
+from collections.abc import Callable
+from typing import Any, Protocol
 
 import numpy as np
-import torch as th
 
-from sb3_sacha.baselines.binding import instance_views, unwrap_env
-from sb3_sacha.baselines.pibt import PIBTPriorities, pibt_actions, step_rng, usable_actions
+from sb3_sacha.baselines.binding import InstanceView, instance_views
+from sb3_sacha.baselines.pibt import PrioritisedPolicy, pibt_actions, usable_actions
 from sb3_sacha.envs.config import N_ACTIONS
-from sb3_sacha.sacha.policies import SACHAPolicy
 
-__all__ = ["ShieldedPolicy", "sacha_action_probabilities", "shield_actions"]
+__all__ = ["ActionProbabilityModel", "Predictor", "ShieldedPolicy", "shield_actions"]
+
+#: ``(observation, state, episode_start) -> ((rows, 5) action probabilities, next state)``
+ProbabilityFunction = Callable[[Any, Any, Any], tuple[np.ndarray, Any]]
+
+
+class Predictor(Protocol):
+    """Anything with SB3's ``predict``: ``(actions (rows,), next state)``."""
+
+    def predict(self, observation: Any, state: Any = None, episode_start: np.ndarray | None = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]: ...
+
+
+class ActionProbabilityModel(Protocol):
+    """A model that gives its action distributions: ``((rows, 5) probabilities, next state)``."""
+
+    def action_probabilities(self, observation: Any, state: Any = None,
+                             episode_start: np.ndarray | None = None) -> tuple[np.ndarray, Any]: ...
+
+
+def __getattr__(name: str) -> Any:
+    if name == "sacha_action_probabilities":  # defined on the SACHA side: importing it here would import torch
+        from sb3_sacha.evaluation.policies import sacha_action_probabilities
+
+        return sacha_action_probabilities
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _check_probs(action_probs: Any, n: int) -> np.ndarray:
@@ -90,30 +115,30 @@ def shield_actions(
     return pibt_actions(grid, distances, positions, priorities, preferences=preferences, rng=rng)
 
 
-def sacha_action_probabilities(
-    policy: SACHAPolicy,
-    observation: dict[str, np.ndarray],
-    state: np.ndarray | None = None,
-    episode_start: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray | None]:
-    """(rows, 5) action probabilities of a SACHA policy and its next memory, as :meth:`SACHAPolicy.predict` builds them.
+def _probability_function(model: Any) -> ProbabilityFunction | None:
+    """``model.action_probabilities``; for a SACHA model or policy, its actor's (the adapter lives on the SACHA side,
+    :func:`sb3_sacha.evaluation.policies.sacha_probability_function`); None for any other model."""
+    own = getattr(model, "action_probabilities", None)
+    if callable(own):
+        return own
+    if "sb3_sacha.sacha" not in sys.modules:
+        return None  # no SACHA model can exist yet, and the shield imports no learning code itself
+    from sb3_sacha.evaluation.policies import sacha_probability_function
 
-    The memory ``state`` (rows, H) is zeroed where ``episode_start`` is set, and starts at zero when None.
-    """
-    logits, next_state = policy.action_logits(observation, state, episode_start)
-    probs = th.softmax(logits, dim=-1)
-    return probs.cpu().numpy().astype(np.float64), next_state
+    return sacha_probability_function(model)
 
 
-class ShieldedPolicy:
+class ShieldedPolicy(PrioritisedPolicy):
     """Any policy with SB3's ``predict``, made collision-free by CS-PIBT (:func:`shield_actions`).
 
     The action distributions come from:
 
-    * ``model.action_probabilities(observation, state, episode_start) -> (probs, state)`` if the model has it;
+    * ``model.action_probabilities(observation, state, episode_start) -> (probs, state)`` if the model has it
+      (:class:`ActionProbabilityModel`);
     * the actor of a SACHA model (``model.policy``) or of a :class:`~sb3_sacha.sacha.policies.SACHAPolicy`, with
       the GRU memory carried in ``state`` exactly as ``SACHA.predict`` carries it (same input, same output);
-    * otherwise a one-hot of ``model.predict(...)``'s action (scripted baselines, other SB3 models).
+    * otherwise a one-hot of ``model.predict(...)``'s action (:class:`Predictor`: scripted baselines, other SB3
+      models).
 
     ``predict`` returns ``(actions, state)`` with the model's ``state``, so the wrapper is a drop-in replacement.
     The shield reads the map, goals and positions from the environment, so it must be bound to the environment
@@ -129,10 +154,7 @@ class ShieldedPolicy:
         if not callable(getattr(model, "predict", None)) and not callable(getattr(model, "action_probabilities", None)):
             raise TypeError(f"ShieldedPolicy needs a model with predict(), got {type(model).__name__}")
         self.model = model
-        self.env = unwrap_env(env, "ShieldedPolicy")
-        self.seed = int(np.random.SeedSequence(seed).entropy)  # type: ignore[arg-type]
-        self.rng = np.random.default_rng(self.seed)
-        self.priorities = PIBTPriorities()
+        super().__init__(env, seed)
 
     def action_probabilities(
         self,
@@ -142,12 +164,9 @@ class ShieldedPolicy:
         deterministic: bool = True,
     ) -> tuple[np.ndarray, Any]:
         """(rows, 5) action probabilities of the wrapped model and its next ``state`` (see the class docstring)."""
-        own = getattr(self.model, "action_probabilities", None)
-        if callable(own):
-            return own(observation, state, episode_start)
-        policy = self.model if isinstance(self.model, SACHAPolicy) else getattr(self.model, "policy", None)
-        if isinstance(policy, SACHAPolicy):
-            return sacha_action_probabilities(policy, observation, state, episode_start)
+        probabilities = _probability_function(self.model)
+        if probabilities is not None:
+            return probabilities(observation, state, episode_start)
         actions, next_state = self.model.predict(observation, state, episode_start, deterministic)
         actions = np.asarray(actions, dtype=np.int64).reshape(-1)
         return np.eye(N_ACTIONS)[actions], next_state
@@ -162,13 +181,11 @@ class ShieldedPolicy:
         """Collision-free actions, one per row, and the model's next ``state``."""
         probs, next_state = self.action_probabilities(observation, state, episode_start, deterministic)
         views = list(instance_views(self.env))
-        rows = views[-1].rows.stop
-        probs = _check_probs(probs, rows)
-        out = np.empty(rows, dtype=np.int64)
-        for view in views:
-            priorities = self.priorities(view, episode_start, step_rng(self.seed, view, 1) if deterministic else self.rng)
-            rng = step_rng(self.seed, view) if deterministic else self.rng
-            inst = view.instance
-            out[view.rows] = shield_actions(inst.grid, inst.distances, view.positions, probs[view.rows], priorities,
-                                            rng=rng, sample=not deterministic)
-        return out, next_state
+        probs = _check_probs(probs, views[-1].rows.stop)
+
+        def plan(view: InstanceView) -> np.ndarray:
+            priorities, rng = self.planning_inputs(view, deterministic, episode_start)
+            return shield_actions(view.instance.grid, view.instance.distances, view.positions, probs[view.rows],
+                                  priorities, rng=rng, sample=not deterministic)
+
+        return self.each_instance(plan, views), next_state

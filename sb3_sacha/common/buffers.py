@@ -9,9 +9,6 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import BaseBuffer
 
-#: observation keys stored by the buffer (the AgentVecEnv row observation)
-_INDEX_KEYS = ("neighbors", "neighbor_rows", "group", "position")
-
 
 class MultiAgentObservation(NamedTuple):
     """Observations of a batch of rows as tensors (the AgentVecEnv row layout)."""
@@ -33,7 +30,6 @@ class MultiAgentReplaySamples(NamedTuple):
     dones: th.Tensor  # (B,) 1 where the episode terminated (not on truncation)
     hidden: th.Tensor  # (B, H) memory state before the observation
     weights: th.Tensor  # (B,) 1 / M(e), normalised to mean 1 (Eq. 4's per-experience average)
-    rows_per_step: int
     discounts: th.Tensor | None = None  # (B,) gamma^m of the bootstrap after m steps (n-step returns only)
     next_hidden: th.Tensor | None = None  # (B, H) stored memory before the next observation (n-step returns only)
 
@@ -222,7 +218,6 @@ class MultiAgentReplayBuffer(BaseBuffer):
             actions=self.to_torch(self.actions[steps].reshape(-1).astype(np.int64)),
             hidden=self.to_torch(self.hidden[steps].reshape(len(steps) * self.n_envs, -1).astype(np.float32)),
             weights=self.to_torch(weights),
-            rows_per_step=self.n_envs,
         )
         if self.n_steps == 1:
             dones = self.dones[steps] & ~self.timeouts[steps]

@@ -13,6 +13,8 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
 
+from sb3_sacha.common.atomic import atomic_file
+
 #: logger keys written by :class:`EpisodeMetricsCallback` (under its prefix)
 METRIC_KEYS = ("success_rate", "avg_step", "collisions_per_agent_step", "episode_reward", "episodes")
 _CHECKPOINT = re.compile(r"(?P<prefix>.+)_(?P<steps>\d+)_steps\.zip")
@@ -91,10 +93,9 @@ class TimeLimitCallback(BaseCallback):
 
 
 def _write_atomically(path: str, write: Callable[[Any], None]) -> None:
-    partial = f"{path}.partial"
-    with open(partial, "wb") as file:
+    """``write(file)`` into a temporary file next to ``path``, renamed to ``path`` once complete."""
+    with atomic_file(path) as temporary, open(temporary, "wb") as file:
         write(file)
-    os.replace(partial, path)
 
 
 class ResumableCheckpointCallback(CheckpointCallback):

@@ -30,6 +30,7 @@ from stable_baselines3.common.vec_env import VecEnvWrapper, unwrap_vec_wrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
 from sb3_sacha.common.callbacks import finished_episodes
+from sb3_sacha.common.validation import check_int_at_least, check_positive_int
 from sb3_sacha.envs.pomapf import POMAPFEnv
 from sb3_sacha.envs.registration import make_random_pomapf
 from sb3_sacha.envs.vec_env import AgentVecEnv, row_observation_space
@@ -47,10 +48,7 @@ class Task:
 
     def __post_init__(self) -> None:
         for name in ("num_agents", "map_size"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-                raise ValueError(f"Task.{name} must be a positive integer, got {value!r}")
-            object.__setattr__(self, name, int(value))
+            object.__setattr__(self, name, check_positive_int(f"Task.{name}", getattr(self, name)))
 
     @property
     def name(self) -> str:
@@ -74,8 +72,7 @@ def check_rules(threshold: float, window: int, agent_step: int, size_step: int, 
         raise ValueError(f"threshold must lie in [0, 1], got {threshold}")
     for name, value, low in (("window", window, 1), ("agent_step", agent_step, 0), ("size_step", size_step, 0),
                              ("max_agents", max_agents, 1), ("max_map_size", max_map_size, 1)):
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-            raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+        check_int_at_least(name, value, low)
     if agent_step == 0 and size_step == 0:
         raise ValueError("agent_step and size_step are both 0: the curriculum could never grow")
     if not 0.0 < max_agent_density <= 1.0:
@@ -246,9 +243,7 @@ class CurriculumVecEnv(VecEnvWrapper):
     def __init__(self, num_rows: int = 64, num_agents: int = 2, map_size: int = 10, density: float | None = None,
                  epoch_steps: int | None = None, tasks: Iterable[TaskLike] | None = None, seed: int | None = None,
                  **env_kwargs: Any) -> None:
-        if isinstance(num_rows, bool) or not isinstance(num_rows, (int, np.integer)) or num_rows < 1:
-            raise ValueError(f"num_rows must be a positive integer, got {num_rows!r}")
-        self.num_rows, self.density, self.env_kwargs = int(num_rows), density, dict(env_kwargs)
+        self.num_rows, self.density, self.env_kwargs = check_positive_int("num_rows", num_rows), density, dict(env_kwargs)
         self._rng = np.random.default_rng(seed)
         self._pool: list[Task] = []
         self._relayout = False

@@ -243,9 +243,6 @@ class GridBatch:
         """(B,) whether ``flags`` (n,) holds for every agent of each instance."""
         return np.add.reduceat(flags.astype(np.int64), self.row_starts) == self.agent_counts
 
-    def instance_sum(self, values: np.ndarray) -> np.ndarray:
-        return np.add.reduceat(values, self.row_starts)
-
     # ------------------------------------------------------------------ dynamics
     def step(self, actions: np.ndarray) -> np.ndarray:
         """Apply one joint action, resolving conflicts simultaneously; return (n,) collided flags.
@@ -366,15 +363,6 @@ class GridBatch:
         if empty.any():
             fov[empty] = 0.0
         return fov.reshape(m, k_slots, 3, side, side), neighbors
-
-    def visibility(self) -> np.ndarray:
-        """(n, n) bool observation graph: agents of one instance inside each other's field of view (no self loops)."""
-        rc = self.positions()
-        same = self.agent_instance[:, None] == self.agent_instance[None, :]
-        near = np.abs(rc[:, None, :] - rc[None, :, :]).max(axis=2) <= self.pad
-        graph = same & near
-        np.fill_diagonal(graph, False)
-        return graph
 
 
 __all__ = ["GridBatch", "Instance", "STAY", "make_instance"]

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
+from sb3_sacha.common.validation import is_integer
 from sb3_sacha.envs.maps import SeedLike
 
 __all__ = ["cells_to_indices", "check_placement", "connected_components", "sample_instance", "validate_instance"]
@@ -89,7 +90,7 @@ def validate_instance(grid: np.ndarray, starts: np.ndarray, goals: np.ndarray) -
 
 # --------------------------------------------------------------------------------------------------------- sampling
 def _check_n_agents(n_agents: object, n_free: int) -> int:
-    if isinstance(n_agents, bool) or not isinstance(n_agents, (int, np.integer)) or not 1 <= n_agents <= n_free:
+    if not is_integer(n_agents) or not 1 <= n_agents <= n_free:  # type: ignore[operator]
         raise ValueError(f"n_agents must be an integer in [1, {n_free}] (the free cells), got {n_agents!r}")
     return int(n_agents)
 

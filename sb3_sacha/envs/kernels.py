@@ -1,4 +1,4 @@
-"""Compiled observation kernel (numba), equivalent to :meth:`GridBatch._observe_numpy`, the reference implementation.
+"""Compiled observation kernel (numba), equivalent to :meth:`GridBatch.observe_numpy`, the reference implementation.
 
 Building the observation is the environment's hot path (K x 3 x L x L floats per agent and step); one fused pass
 per agent avoids the large temporary index arrays of the vectorised numpy version. Without numba, or with

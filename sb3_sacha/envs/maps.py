@@ -17,6 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
+from sb3_sacha.common.validation import check_positive_int
+
 MAPS_PATH_ENV = "SB3_SACHA_MAPS"
 SCEN_PATH_ENV = "SB3_SACHA_SCENS"
 BENCHMARK_URL = "https://movingai.com/benchmarks/mapf"
@@ -241,7 +243,7 @@ def load_scen(path: PathLike, n_agents: int | None = None) -> tuple[np.ndarray, 
     """(starts, goals) of the first ``n_agents`` agents (all if None) as int64 (n, 2) arrays of (row, col)."""
     path = resolve_data_file(path, ".scen", SCEN_PATH_ENV)
     scen = read_scen(path)
-    n_agents = scen.n_agents if n_agents is None else _check_positive_int("n_agents", n_agents)
+    n_agents = scen.n_agents if n_agents is None else check_positive_int("n_agents", n_agents)
     if n_agents > scen.n_agents:
         raise ValueError(f"{path}: asked for {n_agents} agents but the file holds only {scen.n_agents}")
     return scen.starts[:n_agents].copy(), scen.goals[:n_agents].copy()
@@ -279,15 +281,9 @@ def check_scen_matches_map(scen: ScenarioFile, grid: np.ndarray) -> None:
 
 
 # ----------------------------------------------------------------------------------------------- random generation
-def _check_positive_int(name: str, value: object) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)
-
-
 def random_grid(rows: int, cols: int, density: float, seed: SeedLike = None) -> np.ndarray:
     """A (rows, cols) grid with exactly ``round(density * rows * cols)`` obstacles placed uniformly at random."""
-    rows, cols = _check_positive_int("rows", rows), _check_positive_int("cols", cols)
+    rows, cols = check_positive_int("rows", rows), check_positive_int("cols", cols)
     if not 0.0 <= density < 1.0:  # also rejects NaN
         raise ValueError(f"density must lie in [0, 1), got {density!r}")
     rng = np.random.default_rng(seed)

@@ -20,13 +20,11 @@ except ImportError as error:  # pragma: no cover - depends on the installation
     ) from error
 
 from sb3_sacha.envs.config import N_ACTIONS
-from sb3_sacha.envs.pomapf import POMAPFEnv, agent_observation_space
+from sb3_sacha.envs.pomapf import RESET_OPTIONS, POMAPFEnv, agent_observation_space
 from sb3_sacha.envs.registration import RANDOM_ENV_ID, make_pomapf
+from sb3_sacha.envs.vec_env import INT_HIGH
 
 __all__ = ["POMAPFParallelEnv", "parallel_env"]
-
-_RESET_OPTIONS = ("grid", "starts", "goals")
-_INT_HIGH = np.iinfo(np.int32).max
 
 
 class POMAPFParallelEnv(ParallelEnv):
@@ -59,7 +57,7 @@ class POMAPFParallelEnv(ParallelEnv):
         space = spaces.Dict(agent_observation_space(env.num_neighbors, env.fov_size, env.num_agents))
         self.observation_spaces = {name: space for name in self.possible_agents}
         self.action_spaces = {name: spaces.Discrete(N_ACTIONS) for name in self.possible_agents}
-        self.state_space = spaces.Box(0, _INT_HIGH, shape=(env.num_agents, 4), dtype=np.int64)
+        self.state_space = spaces.Box(0, INT_HIGH, shape=(env.num_agents, 4), dtype=np.int64)
 
     def observation_space(self, agent: str) -> spaces.Space:
         return self.observation_spaces[agent]
@@ -69,7 +67,7 @@ class POMAPFParallelEnv(ParallelEnv):
 
     # ------------------------------------------------------------------ parallel API
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
-        env_options = {key: value for key, value in (options or {}).items() if key in _RESET_OPTIONS} or None
+        env_options = {key: value for key, value in (options or {}).items() if key in RESET_OPTIONS} or None
         obs, info = self.env.reset(seed=seed, options=env_options)
         if seed is not None:
             for i, name in enumerate(self.possible_agents):

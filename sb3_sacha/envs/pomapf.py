@@ -11,6 +11,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from sb3_sacha.common.validation import check_int_at_least
 from sb3_sacha.envs.config import DEFAULT_VERTEX_CONFLICTS, N_ACTIONS, RewardConfig
 from sb3_sacha.envs.engine import Instance, make_instance
 from sb3_sacha.envs.episodes import BatchedEpisodes, EpisodeRules
@@ -19,7 +20,8 @@ from sb3_sacha.envs.maps import load_map
 from sb3_sacha.envs.rendering import render_ansi, render_rgb
 from sb3_sacha.envs.samplers import MapSource
 
-_RESET_OPTIONS = frozenset({"grid", "starts", "goals"})
+#: the keys of ``reset(options=...)``
+RESET_OPTIONS = frozenset({"grid", "starts", "goals"})
 _MAX_MAP_DRAWS = 100
 
 
@@ -35,9 +37,7 @@ def agent_observation_space(num_neighbors: int, fov_size: int, max_agents: int) 
 
 def _check_int(name: str, value: Any, low: int) -> int:
     """``value`` as an int, or ValueError unless it is an integer (not a float, not a bool) >= ``low``."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < low:
-        raise ValueError(f"POMAPFEnv: {name} must be an integer >= {low}, got {value!r}")
-    return int(value)
+    return check_int_at_least(f"POMAPFEnv: {name}", value, low)
 
 
 def _check_unit(name: str, value: Any) -> float:
@@ -142,9 +142,9 @@ class POMAPFEnv(gym.Env):
     def sample_episode(self, options: dict[str, Any] | None = None) -> Instance:
         """Draw the next episode's instance from this environment's RNG (a fixed instance is returned as is)."""
         options = dict(options or {})
-        unknown = sorted(set(options) - _RESET_OPTIONS)
+        unknown = sorted(set(options) - RESET_OPTIONS)
         if unknown:
-            raise ValueError(f"unknown reset option(s) {unknown}; known: {sorted(_RESET_OPTIONS)}")
+            raise ValueError(f"unknown reset option(s) {unknown}; known: {sorted(RESET_OPTIONS)}")
         if "starts" in options or "goals" in options:
             grid = options.get("grid", self._map_source if not callable(self._map_source) else None)
             if grid is None or "starts" not in options or "goals" not in options:

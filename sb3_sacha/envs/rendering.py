@@ -17,6 +17,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from sb3_sacha.common.validation import check_non_negative_int, check_positive_int, is_integer
+
 __all__ = [
     "AGENT_ON_GOAL_SYMBOL",
     "AGENT_SYMBOLS",
@@ -79,9 +81,7 @@ def agent_colors(n: int) -> np.ndarray:
     every colour keeps a chroma (max minus min channel) of at least 60, so none is close to white, black or
     the grey of obstacles, background and grid lines.
     """
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
-        raise ValueError(f"n must be a non-negative integer, got {n!r}")
-    n = int(n)
+    n = check_non_negative_int("n", n)
     out = np.empty((n, 3), dtype=np.uint8)
     n_base = min(n, len(_BASE_PALETTE))
     out[:n_base] = _BASE_PALETTE[:n_base]
@@ -226,7 +226,7 @@ def _check_fov(fov, n: int) -> tuple[int, int]:
     except (TypeError, ValueError):
         raise ValueError(f"fov must be a pair (agent_index, L), got {fov!r}") from None
     for name, value in (("agent_index", index), ("L", size)):
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        if not is_integer(value):
             raise ValueError(f"fov {name} must be an integer, got {value!r}")
     if not 0 <= index < n:
         raise ValueError(f"fov agent_index {index} out of range for {n} agents")
@@ -289,9 +289,7 @@ def render_rgb(
             with :data:`FOV_BACKGROUND` and the window is outlined in the agent's colour.
     """
     grid, positions, goals = _as_state(grid, positions, goals)
-    if isinstance(cell_size, bool) or not isinstance(cell_size, (int, np.integer)) or cell_size < 1:
-        raise ValueError(f"cell_size must be a positive integer, got {cell_size!r}")
-    cell_size = int(cell_size)
+    cell_size = check_positive_int("cell_size", cell_size)
     rows, cols = grid.shape
     n = len(positions)
     colors = agent_colors(n)

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sb3_sacha.common.validation import check_non_negative_int, check_positive_int
 from sb3_sacha.envs.heuristics import shortest_path_distances
 from sb3_sacha.envs.instances import connected_components
 from sb3_sacha.envs.maps import PathLike, ScenarioFile, _check_grid, _map_stem, load_map
@@ -36,18 +37,6 @@ DEFAULT_LABEL = "dev"
 _LABEL = re.compile(r"[A-Za-z_][A-Za-z0-9_.]*")
 
 
-def _positive_int(name: str, value: object) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)
-
-
-def _seed(value: object) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {value!r}")
-    return int(value)
-
-
 def check_label(label: str) -> str:
     """``label`` if it can sit in ``{map}-{label}-{k}.scen`` (a letter or ``_`` first, no ``-``), else ValueError."""
     if not isinstance(label, str) or not _LABEL.fullmatch(label):
@@ -57,7 +46,7 @@ def check_label(label: str) -> str:
 
 def scen_filename(map_name: str, label: str, index: int) -> str:
     """``{map}-{label}-{index}.scen``, the names :func:`~sb3_sacha.envs.maps.find_scen_files` accepts."""
-    return f"{_map_stem(map_name)}-{check_label(label)}-{_positive_int('index', index)}.scen"
+    return f"{_map_stem(map_name)}-{check_label(label)}-{check_positive_int('index', index)}.scen"
 
 
 def _file_rng(seed: int, map_name: str, index: int) -> np.random.Generator:
@@ -75,7 +64,7 @@ def sample_scenario(grid: np.ndarray, agents: int, rng: np.random.Generator, map
     rows, cols = grid.shape
     labels = (connected_components(grid) if components is None else np.asarray(components)).ravel()
     free = np.flatnonzero(labels >= 0)
-    agents = _positive_int("agents", agents)
+    agents = check_positive_int("agents", agents)
     if agents > len(free):
         raise ValueError(f"agents={agents} exceeds the {len(free)} free cells of map {map_name!r}")
     start_idx = rng.choice(free, size=agents, replace=False)
@@ -117,7 +106,8 @@ def generate_scenarios(map_name_or_grid: PathLike | np.ndarray, agents: int, fil
         name = _map_stem(str(map_name if map_name is not None else Path(map_name_or_grid)))
     if not name or any(ch.isspace() for ch in name):
         raise ValueError(f"map name must be non-empty without whitespace, got {name!r}")
-    agents, files, seed = _positive_int("agents", agents), _positive_int("files", files), _seed(seed)
+    agents, files = check_positive_int("agents", agents), check_positive_int("files", files)
+    seed = check_non_negative_int("seed", seed)
     components = connected_components(grid)
     return [sample_scenario(grid, agents, _file_rng(seed, name, k), name, components) for k in range(1, files + 1)]
 

@@ -18,7 +18,8 @@ from sb3_sacha.envs.episodes import BatchedEpisodes
 from sb3_sacha.envs.pomapf import POMAPFEnv, agent_observation_space
 from sb3_sacha.envs.rendering import render_ansi, render_rgb
 
-_INT_HIGH = np.iinfo(np.int32).max
+#: upper bound of the integer cell coordinates in the observation and state spaces
+INT_HIGH = np.iinfo(np.int32).max
 
 
 def row_observation_space(num_neighbors: int, fov_size: int, num_rows: int, max_agents: int) -> spaces.Dict:
@@ -26,7 +27,7 @@ def row_observation_space(num_neighbors: int, fov_size: int, num_rows: int, max_
     per_agent = agent_observation_space(num_neighbors, fov_size, max_agents)
     per_agent["neighbor_rows"] = spaces.Box(-1, num_rows - 1, shape=(num_neighbors,), dtype=np.int64)
     per_agent["group"] = spaces.Box(0, num_rows - 1, shape=(1,), dtype=np.int64)
-    per_agent["position"] = spaces.Box(0, _INT_HIGH, shape=(2,), dtype=np.int64)
+    per_agent["position"] = spaces.Box(0, INT_HIGH, shape=(2,), dtype=np.int64)
     return spaces.Dict(per_agent)
 
 

@@ -7,18 +7,24 @@ environment. A model only computes the rows of the instances still running (:cla
 
 from __future__ import annotations
 
+import functools
 import os
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from gymnasium import spaces
 
+from sb3_sacha.baselines import BASELINES, make_baseline
+from sb3_sacha.baselines.shield import Predictor, ProbabilityFunction, ShieldedPolicy
 from sb3_sacha.envs.config import N_ACTIONS, STAY
 from sb3_sacha.envs.vec_env import row_observation_space
 from sb3_sacha.pretrained import PRETRAINED, pretrained_path
+
+if TYPE_CHECKING:
+    from sb3_sacha.sacha.policies import SACHAPolicy
 
 __all__ = [
     "SHIELDS",
@@ -31,44 +37,43 @@ __all__ = [
     "execution_mode_default",
     "pomapf_row_observation",
     "resolve_policy",
+    "sacha_action_probabilities",
+    "sacha_probability_function",
 ]
 
 #: Safety layers ``--shield`` accepts.
 SHIELDS = ("pibt",)
 
 
-class Predictor(Protocol):
-    def predict(self, observation: Any, state: Any = None, episode_start: np.ndarray | None = None,
-                deterministic: bool = True) -> tuple[np.ndarray, Any]: ...
-
-
 def baseline_names() -> tuple[str, ...]:
-    """Names of the scripted baselines (``sb3_sacha.baselines.BASELINES``; just ``greedy`` before the registry)."""
-    try:
-        from sb3_sacha.baselines import BASELINES
-    except ImportError:
-        return ("greedy",)
+    """Names of the scripted baselines (``sb3_sacha.baselines.BASELINES``)."""
     return tuple(BASELINES)
 
 
-def _make_baseline(name: str, env: Any, seed: int | None) -> Predictor:
-    try:
-        from sb3_sacha.baselines import make_baseline
-    except ImportError:
-        if name != "greedy":
-            raise ValueError(f"unknown baseline {name!r}; known: greedy") from None
-        from sb3_sacha.baselines import GreedyPolicy
+def sacha_action_probabilities(
+    policy: SACHAPolicy,
+    observation: dict[str, np.ndarray],
+    state: np.ndarray | None = None,
+    episode_start: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """(rows, 5) action probabilities of a SACHA policy and its next memory, as :meth:`SACHAPolicy.predict` builds them.
 
-        return GreedyPolicy(env, seed=seed)
-    return make_baseline(name, env, seed=seed)
+    The memory ``state`` (rows, H) is zeroed where ``episode_start`` is set, and starts at zero when None.
+    """
+    logits, next_state = policy.action_logits(observation, state, episode_start)
+    return logits.softmax(dim=-1).cpu().numpy().astype(np.float64), next_state
 
 
-def _shield(policy: Predictor, env: Any, seed: int | None) -> Predictor:
-    try:
-        from sb3_sacha.baselines.shield import ShieldedPolicy
-    except ImportError as error:
-        raise ValueError(f"the pibt shield needs sb3_sacha.baselines.shield, which is not available ({error})") from None
-    return ShieldedPolicy(policy, env, seed=seed)
+def sacha_probability_function(model: Any) -> ProbabilityFunction | None:
+    """The action probabilities of a SACHA model's actor (``model.policy``) or of a SACHA policy, in the
+    :class:`~sb3_sacha.baselines.shield.ActionProbabilityModel` form the CS-PIBT shield asks for; None for any other
+    model."""
+    from sb3_sacha.sacha.policies import SACHAPolicy
+
+    policy = model if isinstance(model, SACHAPolicy) else getattr(model, "policy", None)
+    if not isinstance(policy, SACHAPolicy):
+        return None
+    return functools.partial(sacha_action_probabilities, policy)
 
 
 def _space_summary(space: spaces.Space) -> str:
@@ -95,7 +100,7 @@ def check_observation_space(model_space: spaces.Space, fov_size: int, num_neighb
 def check_heuristic_norm(model: Any, heuristic_norm: str, source: str) -> None:
     """ValueError when the model records the heuristic normalisation of its training and it is not ``heuristic_norm``.
 
-    Models saved before the record was kept (the shipped ones among them) carry none and are not checked.
+    A model that records none (the shipped ones) is not checked.
     """
     trained = getattr(model, "heuristic_norm", None)
     if trained is not None and trained != heuristic_norm:
@@ -178,8 +183,6 @@ class ActiveRowsModel:
     def action_probabilities(self, observation: dict[str, np.ndarray], state: np.ndarray | None = None,
                              episode_start: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
         """(rows, 5) action probabilities of the model (a SACHA model's actor) and its next memory."""
-        from sb3_sacha.baselines.shield import sacha_action_probabilities
-
         if self._all_active():
             return sacha_action_probabilities(self.model.policy, observation, state, episode_start)
         rows = len(observation["fov"])
@@ -213,13 +216,13 @@ class PolicySource:
         """(predictor bound to ``env``, the row filter of a model or None for a baseline)."""
         active: ActiveRowsModel | None = None
         if self.kind == "baseline":
-            policy: Predictor = _make_baseline(self.spec, env, seed)
+            policy: Predictor = make_baseline(self.spec, env, seed=seed)
         else:
             self.load()
             active = ActiveRowsModel(self.model)
             policy = active
         if self.shield == "pibt":
-            policy = _shield(policy, env, seed)
+            policy = ShieldedPolicy(policy, env, seed=seed)
         return policy, active
 
 

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from sb3_sacha.common.validation import check_positive_int
 from sb3_sacha.envs.config import DEFAULT_VERTEX_CONFLICTS
 from sb3_sacha.envs.episodes import BatchedEpisodes
 from sb3_sacha.envs.instances import validate_instance
@@ -44,9 +45,7 @@ class EnvSettings:
 
     def __post_init__(self) -> None:
         for name in ("fov_size", "num_neighbors"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-                raise ValueError(f"EnvSettings: {name} must be a positive integer, got {value!r}")
+            check_positive_int(f"EnvSettings: {name}", getattr(self, name))
         BatchedEpisodes(int(self.fov_size), int(self.num_neighbors), self.heuristic_norm, self.vertex_conflicts)
 
 

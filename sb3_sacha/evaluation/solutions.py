@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_sacha.evaluation.atomic import atomic_file
+from sb3_sacha.common.atomic import atomic_file
 
 __all__ = ["REQUIRED_KEYS", "make_solution", "read_solution", "solution_filename", "trim_paths", "write_json_atomic"]
 

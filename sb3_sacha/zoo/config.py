@@ -11,6 +11,7 @@ from typing import Any, cast
 import gymnasium as gym
 import yaml
 
+from sb3_sacha.common.validation import check_positive_int
 from sb3_sacha.sacha import SACHA
 
 #: the default configs (sacha.yml, sacha_c.yml): the package's own copy, so that they are there after any install,
@@ -48,10 +49,6 @@ def default_config(algo: str) -> Path:
     return CONFIG_DIR / f"{algo}.yml"
 
 
-def _is_positive_int(value: Any) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool) and value > 0
-
-
 def _suggest(key: str, known: set[str]) -> str:
     close = difflib.get_close_matches(key, sorted(known), n=1)
     return f" (did you mean {close[0]!r}?)" if close else ""
@@ -83,8 +80,8 @@ def check_hyperparams(hyperparams: Any, where: str, n_timesteps_given: bool = Fa
             raise ZooConfigError(f"{where}: n_timesteps must be a positive whole number (YAML: 1000000 or !!float 1e6), "
                                  f"got {steps!r}")
     for key in ("n_envs", "buffer_size", "batch_size", "gradient_steps", "target_update_interval"):
-        if key in hyperparams and not _is_positive_int(hyperparams[key]):
-            raise ZooConfigError(f"{where}: {key} must be a positive integer, got {hyperparams[key]!r}")
+        if key in hyperparams:
+            check_positive_int(f"{where}: {key}", hyperparams[key], ZooConfigError)
     if "env_kwargs" in hyperparams and not isinstance(hyperparams["env_kwargs"], dict):
         raise ZooConfigError(f"{where}: env_kwargs must be a mapping, got {hyperparams['env_kwargs']!r}")
 

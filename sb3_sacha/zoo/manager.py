@@ -21,7 +21,7 @@ from sb3_sacha.common.curriculum import CURRICULUM_ENV_ID
 from sb3_sacha.sacha import SACHA
 from sb3_sacha.sacha.sacha import _heuristic_norm_of, same_row_observation
 from sb3_sacha.zoo.config import ZooConfigError, check_hyperparams, read_config
-from sb3_sacha.zoo.envs import EVAL_SEED_OFFSET, create_test_env, make_agent_vec_env, make_train_env
+from sb3_sacha.zoo.envs import EVAL_ENV_SEED_OFFSET, create_test_env, make_agent_vec_env, make_train_env
 from sb3_sacha.zoo.registry import SACHA_ALGOS, register_zoo
 
 CURRICULUM_CALLBACK = "sb3_sacha.common.curriculum.CurriculumCallback"
@@ -97,7 +97,7 @@ class SACHAExperimentManager(ExperimentManager):
     def create_envs(self, n_envs: int, eval_env: bool = False, no_log: bool = False) -> VecEnv:
         """Training: the config's ``n_envs`` instances (``n_envs`` here is rl-zoo's row count); eval: ``n_envs``."""
         if eval_env:
-            seed = None if self.seed is None else self.seed + EVAL_SEED_OFFSET
+            seed = None if self.seed is None else self.seed + EVAL_ENV_SEED_OFFSET
             return VecMonitor(make_agent_vec_env(self.env_id, n_envs, self.eval_env_kwargs, seed))
         env = make_train_env(self.env_id, self.n_instances, self.env_kwargs, self.seed)
         if self.env_id == CURRICULUM_ENV_ID:
