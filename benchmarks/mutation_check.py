@@ -3,7 +3,8 @@
     python benchmarks/mutation_check.py     # prints CAUGHT / SURVIVED per mutation; exit 1 if any survived
 
 Each mutation is one textual replacement in the package (restored afterwards, also on interrupt); the tests are
-``tests/test_sacha_wiring.py``, selected by ``-k``. docs/algorithm.md lists the mutations and their tests.
+``tests/test_sacha_wiring.py`` or ``tests/test_paper_options.py``, selected by ``-k``. docs/algorithm.md lists the
+mutations and their tests.
 """
 
 from __future__ import annotations
@@ -16,6 +17,8 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+#: the test files the selectors pick from
+TEST_FILES = ("tests/test_sacha_wiring.py", "tests/test_paper_options.py")
 #: (file, original text, mutated text, -k selector of the test that must fail)
 MUTATIONS = [
     ("sb3_sacha/sacha/policies.py", "    onehot[:, 0] = 0.0\n", "", "neighbour_input"),
@@ -34,6 +37,10 @@ MUTATIONS = [
     ("sb3_sacha/sacha/sacha.py", "self._last_hidden = None  # SB3 resets", "pass  # SB3 resets", "second_learn"),
     ("sb3_sacha/sacha/sacha.py", "self.policy.action_logits(self._last_obs, hidden) if self.policy.hidden_size",
      "(None, None) if self.policy.hidden_size", "warm_up"),
+    ("sb3_sacha/sacha/policies.py", "    return th.bmm(match, memory)\n", "    return memory * slot_mask.unsqueeze(-1)\n",
+     "carries_each_memory"),
+    ("sb3_sacha/sacha/policies.py", "fov = obs.fov[obs.neighbor_rows.clamp(min=0), 0]", "fov = obs.fov[:, :]",
+     "members_own_observations"),
 ]
 
 
@@ -51,8 +58,8 @@ def main() -> int:
         try:
             target.write_text(source.replace(old, new, 1))
             run = subprocess.run([sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider",
-                                  "tests/test_sacha_wiring.py", "-k", selector], capture_output=True, text=True, cwd=ROOT,
-                                 env={**os.environ, "OMP_NUM_THREADS": "1"})
+                                  *TEST_FILES, "-k", selector], capture_output=True, text=True, cwd=ROOT,
+                                 env={**os.environ, "OMP_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"})
         finally:
             shutil.copy2(backup, target)
             backup.unlink()

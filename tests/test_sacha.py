@@ -395,9 +395,7 @@ def test_attention_residual_option_removes_the_residual_and_layernorm_from_actor
     plain = small_model(policy_kwargs={"features_extractor_kwargs": {**SMALL, "attention_residual": False}})
     names = [name for name, _ in plain.policy.named_parameters()]
     assert not any(".norm." in name for name in names)
-    residual = small_model(policy_kwargs={"features_extractor_kwargs": {**SMALL, "attention_residual": True}})
-    assert any(".norm." in name for name, _ in residual.policy.named_parameters())
-    assert not any(".norm." in name for name, _ in small_model().policy.named_parameters())  # the paper's plain sum
+    assert any(".norm." in name for name, _ in small_model().policy.named_parameters())  # on by default
     plain.learn(60)
     plain.save(tmp_path / "plain.zip")
     assert not any(".norm." in name for name, _ in SACHA.load(tmp_path / "plain.zip").policy.named_parameters())

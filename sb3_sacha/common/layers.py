@@ -56,7 +56,7 @@ class SlotAttention(nn.Module):
         half; not in the paper, docs/algorithm.md); ``False`` sums the attention outputs as the paper describes.
     """
 
-    def __init__(self, embed_dim: int, num_heads: int = 2, residual: bool = False) -> None:
+    def __init__(self, embed_dim: int, num_heads: int = 2, residual: bool = True) -> None:
         super().__init__()
         self.attention = nn.MultiheadAttention(embed_dim, num_heads, batch_first=True)
         self.norm = nn.LayerNorm(embed_dim) if residual else None

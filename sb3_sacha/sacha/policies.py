@@ -189,8 +189,9 @@ class HeuristicAttentionExtractor(BaseFeaturesExtractor):
     :param residual_blocks: residual blocks (0 = plain two-layer stack).
     :param num_heads: attention heads.
     :param memory: use the GRU memory.
-    :param attention_residual: residual connection and LayerNorm around the attention (not in the paper; see
-        :class:`~sb3_sacha.common.layers.SlotAttention`); the critic follows the actor's setting.
+    :param attention_residual: residual connection and LayerNorm around the attention (not in the paper, kept by
+        default because learning needs it, docs/algorithm.md; see :class:`~sb3_sacha.common.layers.SlotAttention`);
+        the critic follows the actor's setting.
     :param slot_memory: one of :data:`SLOT_MEMORIES`.
     """
 
@@ -202,7 +203,7 @@ class HeuristicAttentionExtractor(BaseFeaturesExtractor):
         residual_blocks: int = 0,
         num_heads: int = 2,
         memory: bool = True,
-        attention_residual: bool = False,
+        attention_residual: bool = True,
         slot_memory: str = "every_slot",
     ) -> None:
         if slot_memory not in SLOT_MEMORIES:
@@ -307,7 +308,7 @@ class AgentCentredCritic(nn.Module):
 
     def __init__(self, fov_size: int, features_dim: int = 128, channels: int = 32, residual_blocks: int = 0,
                  num_heads: int = 2, n_critics: int = 2, shared_encoder: SlotEncoder | None = None,
-                 memory_size: int = 0, attention_residual: bool = False, observation: str = "own_window") -> None:
+                 memory_size: int = 0, attention_residual: bool = True, observation: str = "own_window") -> None:
         super().__init__()
         if observation not in CRITIC_OBSERVATIONS:
             raise ValueError(f"critic_observation must be one of {CRITIC_OBSERVATIONS}, got {observation!r}")
@@ -357,7 +358,7 @@ def neighbor_action_onehot(actions: th.Tensor, obs: MultiAgentObservation) -> th
 
 #: the policy options whose defaults follow the paper, with their values today and in models saved before a model
 #: recorded them (its ``policy_kwargs`` lacking them): :func:`with_architecture` writes them out explicitly
-ARCHITECTURE = {"target_actor": True, "attention_residual": False, "slot_memory": "every_slot"}
+ARCHITECTURE = {"target_actor": True, "attention_residual": True, "slot_memory": "every_slot"}
 LEGACY_ARCHITECTURE = {"target_actor": False, "attention_residual": True, "slot_memory": "own_slot"}
 EXTRACTOR_OPTIONS = ("attention_residual", "slot_memory")
 

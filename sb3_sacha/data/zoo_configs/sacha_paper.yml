@@ -8,9 +8,11 @@
 #   * a single critic (n_critics 1; the default keeps twin critics and their min);
 #   * the critic reads the members' own observations (critic_observation members);
 #   * every agent samples in rollouts (greedy_rollouts 0);
-#   * the heuristic channel normalised as in the authors' code (heuristic_norm global; the paper does not fix it).
+#   * the heuristic channel normalised as in the authors' code (heuristic_norm global; the paper does not fix it);
+#   * the attended tokens summed, without the residual connection and LayerNorm the default keeps around the
+#     attention (attention_residual False; learning needs them, docs/algorithm.md).
 # Already the paper's form by default: the counterfactual actor loss (Eq. 5-6), the target actor in Eq. 3, a GRU
-#   memory per slot, the attended tokens summed without residual connection, 1-step TD targets.
+#   memory per slot, 1-step TD targets.
 # Not fixed by the paper, kept from the defaults: the "cpu" network widths ("paper" gives the authors' widths, slow
 #   on a CPU), learning rate 3e-4 -> 3e-5, batch 256 agent rows, buffer 1M, vertex_conflicts lowest_index (the
 #   authors' environment), the curriculum's promotion rule of sacha.yml.
