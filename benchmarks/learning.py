@@ -19,7 +19,7 @@ import time
 from typing import Any
 
 import numpy as np
-import torch as th
+from sittings import set_threads
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import LinearSchedule
 
@@ -97,9 +97,10 @@ def main() -> None:
     parser.add_argument("--shield", action="store_true", help="evaluate --load through the CS-PIBT collision shield")
     parser.add_argument("--episodes", type=int, default=100, help="unseen instances per evaluation")
     parser.add_argument("--eval-seed", type=int, default=10_000, help="seed of the unseen instances")
+    parser.add_argument("--threads", type=int, default=2, help="torch threads (1 when another job shares the cores)")
     args = parser.parse_args()
     ENV_KWARGS.update(json.loads(args.env_kwargs))
-    th.set_num_threads(2)
+    set_threads(args.threads)
     if args.load or args.baseline:
         if args.load:
             model = SACHA.load(args.load, device="cpu")

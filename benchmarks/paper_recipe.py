@@ -18,8 +18,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-import torch as th
-from sittings import SittingCallback, append_row, save_checkpoint, sitting_parser
+from sittings import SittingCallback, append_row, save_checkpoint, set_threads, sitting_parser
 
 from sb3_sacha import SACHA
 from sb3_sacha.common.callbacks import finished_episodes
@@ -90,7 +89,7 @@ def main() -> None:
     parser.add_argument("--rows", type=int, default=72, help="agent rows shared by the curriculum's instances")
     parser.add_argument("--buffer-size", type=int, default=500_000)
     args = parser.parse_args()
-    th.set_num_threads(args.threads)
+    set_threads(args.threads)
     args.out.mkdir(parents=True, exist_ok=True)
     checkpoint = args.out / "checkpoint.zip"
     env = CurriculumVecEnv(num_rows=args.rows, max_episode_steps=256, seed=args.seed)

@@ -43,6 +43,21 @@ class SittingCallback(BaseCallback):
         raise NotImplementedError
 
 
+def set_threads(threads: int) -> None:
+    """Use ``threads`` threads in torch and in the compiled (numba) environment kernels.
+
+    Numba's parallel kernels otherwise keep one worker per core, which competes with every other job on the machine.
+    """
+    import torch as th
+
+    th.set_num_threads(threads)
+    try:
+        import numba
+    except ImportError:
+        return
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+
+
 def save_checkpoint(model: Any, out: Path, wall_s: float) -> Path:
     """Save ``model`` (policy, optimisers, counters, ``wall_clock_s``) to ``out/checkpoint.zip`` through a temp name."""
     model.wall_clock_s = wall_s

@@ -15,8 +15,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import torch as th
-from sittings import SittingCallback, append_row, save_checkpoint, sitting_parser
+from sittings import SittingCallback, append_row, save_checkpoint, set_threads, sitting_parser
 
 from sb3_sacha import SACHA, AgentVecEnv
 from sb3_sacha.envs import POMAPFEnv
@@ -69,7 +68,7 @@ def main() -> None:
     parser = sitting_parser(__doc__)
     parser.add_argument("--schedule", type=int, default=6_000_000, help="agent-steps over which beta anneals 1 -> 0.2")
     args = parser.parse_args()
-    th.set_num_threads(args.threads)
+    set_threads(args.threads)
     args.out.mkdir(parents=True, exist_ok=True)
     checkpoint = args.out / "checkpoint.zip"
     venv = make_env(args.seed + int(time.time()) % 10_000 if checkpoint.exists() else args.seed)
