@@ -1,10 +1,11 @@
-"""SB3 callbacks for MAPF training: per-episode metrics, resumable checkpoints and a wall-clock time limit."""
+"""SB3 callbacks for MAPF training: per-episode metrics, resumable checkpoints, a wall-clock time limit, the curriculum."""
 
 from __future__ import annotations
 
 import os
 import re
 import time
+import warnings
 from collections import deque
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -12,8 +13,11 @@ from typing import Any
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
+from stable_baselines3.common.vec_env import unwrap_vec_wrapper
 
 from sb3_sacha.common.atomic import atomic_file
+from sb3_sacha.common.curriculum import Curriculum, curriculum_rules
+from sb3_sacha.envs.curriculum_vec_env import CurriculumVecEnv
 
 #: logger keys written by :class:`EpisodeMetricsCallback` (under its prefix)
 METRIC_KEYS = ("success_rate", "avg_step", "collisions_per_agent_step", "episode_reward", "episodes")
@@ -144,8 +148,89 @@ def checkpoint_replay_buffer(model_path: str | Path) -> Path | None:
     return buffer if buffer.is_file() else None
 
 
+class CurriculumCallback(BaseCallback):
+    """Drive the curriculum of a :class:`~sb3_sacha.envs.curriculum_vec_env.CurriculumVecEnv` training env (Sec. VI-A).
+
+    Counted episodes (``curriculum_counted``) update their task's window; a promotion adds tasks to the env's pool
+    (they join at the next epoch). The :class:`~sb3_sacha.common.curriculum.Curriculum` is stored as
+    ``model.curriculum``, so every ``model.save`` (checkpoints included) carries the stage, pool and windows; with
+    ``restore=True`` a model that holds one continues from it. The task limits are capped at the env's number of rows.
+
+    Logged: ``curriculum/stage``, ``pool_size``, ``max_agents``, ``max_map_size``, ``complete``, ``pool`` (text, for
+    tensorboard) and ``curriculum/success/<task>`` (the success rate over each task's window).
+
+    Parameters as :class:`Curriculum`; ``log_tasks`` turns the per-task success scalars off.
+    """
+
+    def __init__(self, threshold: float = 0.9, window: int = 100, agent_step: int = 1, size_step: int = 5,
+                 max_agents: int = 72, max_map_size: int = 100, max_agent_density: float = 0.2, restore: bool = True,
+                 log_tasks: bool = True, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        self.rules = curriculum_rules(threshold, window, agent_step, size_step, max_agents, max_map_size,
+                                      max_agent_density)
+        self.restore, self.log_tasks = restore, log_tasks
+        self.curriculum: Curriculum | None = None
+        self.curriculum_env: CurriculumVecEnv | None = None
+
+    def _init_callback(self) -> None:
+        env = unwrap_vec_wrapper(self.training_env, CurriculumVecEnv)
+        if env is None:
+            name = type(self.training_env).__name__
+            raise ValueError(f"CurriculumCallback needs a CurriculumVecEnv training env, got {name}")
+        rules = dict(self.rules)
+        if rules["max_agents"] > env.num_rows:
+            warnings.warn(f"the env has {env.num_rows} rows: the curriculum's tasks are capped at {env.num_rows} agents "
+                          f"(max_agents={rules['max_agents']})")
+            rules["max_agents"] = env.num_rows
+        curriculum = Curriculum(env.pool, **rules)
+        saved = getattr(self.model, "curriculum", None) if self.restore else None
+        if isinstance(saved, Curriculum):
+            curriculum.load_state_dict(saved.state_dict())
+            env.set_pool(curriculum.pool, relayout=True)
+            if self.verbose:
+                print(f"restored curriculum at stage {curriculum.stage} with {len(curriculum.pool)} tasks")
+        self.curriculum, self.curriculum_env = curriculum, env
+        self.model.curriculum = curriculum  # type: ignore[attr-defined]
+        self._record()
+
+    def _on_step(self) -> bool:
+        assert self.curriculum is not None and self.curriculum_env is not None
+        infos = self.locals.get("infos", ())
+        changed = False
+        for row, metrics in finished_episodes(infos):
+            task = infos[row].get("curriculum_task")
+            if task is None or not infos[row].get("curriculum_counted", True):
+                continue
+            changed = True
+            added = self.curriculum.record(task, bool(metrics["success"]))
+            if added:
+                self.curriculum_env.set_pool(self.curriculum.pool)
+                if self.verbose:
+                    print(f"curriculum stage {self.curriculum.stage} at {self.num_timesteps} timesteps: {task.name} "
+                          f"passed ({self.curriculum.success_rate(task):.2f}); added {', '.join(t.name for t in added)}")
+        if changed:
+            self._record()
+        return True
+
+    def _record(self) -> None:
+        curriculum, record = self.curriculum, self.logger.record
+        assert curriculum is not None
+        record("curriculum/stage", curriculum.stage)
+        record("curriculum/pool_size", len(curriculum.pool))
+        record("curriculum/max_agents", max(t.num_agents for t in curriculum.pool))
+        record("curriculum/max_map_size", max(t.map_size for t in curriculum.pool))
+        record("curriculum/complete", int(curriculum.complete))
+        record("curriculum/pool", " ".join(t.name for t in curriculum.pool), exclude=("stdout", "log", "json", "csv"))
+        if self.log_tasks:
+            for task in curriculum.pool:
+                rate = curriculum.success_rate(task)
+                if rate is not None:
+                    record(f"curriculum/success/{task.name}", rate, exclude=("stdout", "log"))
+
+
 __all__ = [
     "METRIC_KEYS",
+    "CurriculumCallback",
     "EpisodeMetricsCallback",
     "ResumableCheckpointCallback",
     "TimeLimitCallback",

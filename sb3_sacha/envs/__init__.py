@@ -1,6 +1,7 @@
-"""Partially observable MAPF environments: maps, instances, the multi-agent env and the agent-row VecEnv."""
+"""Partially observable MAPF environments: maps, instances, the multi-agent env and the agent-row VecEnvs."""
 
 from sb3_sacha.envs.config import ACTION_NAMES, N_ACTIONS, RewardConfig
+from sb3_sacha.envs.curriculum_vec_env import CurriculumVecEnv
 from sb3_sacha.envs.engine import GridBatch, Instance, make_instance
 from sb3_sacha.envs.episodes import EpisodeRules
 from sb3_sacha.envs.gym_vector import AgentVectorEnv
@@ -9,8 +10,11 @@ from sb3_sacha.envs.instances import connected_components, sample_instance, vali
 from sb3_sacha.envs.maps import load_map, load_scen, random_grid, read_scen, sample_density, save_map
 from sb3_sacha.envs.pomapf import POMAPFEnv
 from sb3_sacha.envs.registration import (
+    CURRICULUM_ENV_ID,
     MOVINGAI_ENV_ID,
     RANDOM_ENV_ID,
+    make_curriculum_task_env,
+    make_mapf_vec_env,
     make_movingai_pomapf,
     make_pomapf,
     make_random_pomapf,
@@ -24,6 +28,8 @@ __all__ = [
     "ACTION_NAMES",
     "AgentVecEnv",
     "AgentVectorEnv",
+    "CURRICULUM_ENV_ID",
+    "CurriculumVecEnv",
     "EpisodeRules",
     "GridBatch",
     "Instance",
@@ -37,7 +43,9 @@ __all__ = [
     "generate_scenarios",
     "load_map",
     "load_scen",
+    "make_curriculum_task_env",
     "make_instance",
+    "make_mapf_vec_env",
     "make_movingai_pomapf",
     "make_pomapf",
     "make_random_pomapf",

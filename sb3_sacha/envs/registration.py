@@ -1,18 +1,29 @@
-"""Gymnasium ids: ``POMAPF-v0`` (a fresh random map and instance at every reset) and ``POMAPF-MovingAI-v0``."""
+"""Gymnasium ids and the one place that maps an id to an environment.
+
+``POMAPF-v0`` (a fresh random map and instance at every reset), ``POMAPF-MovingAI-v0`` and ``POMAPF-Curriculum-v0``
+(the curriculum of Section VI-A; ``gymnasium.make`` gives one instance of its first task, :func:`make_mapf_vec_env`
+the :class:`~sb3_sacha.envs.curriculum_vec_env.CurriculumVecEnv`).
+"""
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
+from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_sacha.common.curriculum import Task, TaskLike
 from sb3_sacha.envs.maps import check_scen_matches_map, load_map, read_scen
 from sb3_sacha.envs.pomapf import POMAPFEnv
 from sb3_sacha.envs.samplers import RandomGridSampler
+from sb3_sacha.envs.vec_env import AgentVecEnv
 
 RANDOM_ENV_ID = "POMAPF-v0"
 MOVINGAI_ENV_ID = "POMAPF-MovingAI-v0"
+CURRICULUM_ENV_ID = "POMAPF-Curriculum-v0"
 
 
 def make_random_pomapf(
@@ -44,11 +55,25 @@ def make_movingai_pomapf(
     return POMAPFEnv(grid, scenario.starts[:n], scenario.goals[:n], max_episode_steps=max_episode_steps, **kwargs)
 
 
+def make_curriculum_task_env(num_rows: int = 64, num_agents: int = 2, map_size: int = 10, density: float | None = None,
+                             epoch_steps: int | None = None, tasks: Iterable[TaskLike] | None = None,
+                             **kwargs: Any) -> POMAPFEnv:
+    """``gymnasium.make`` entry point of ``POMAPF-Curriculum-v0``: one instance of the first task.
+
+    The curriculum itself needs many instances: :class:`~sb3_sacha.envs.curriculum_vec_env.CurriculumVecEnv` (what
+    :func:`make_mapf_vec_env` builds for the id) takes the same keywords.
+    """
+    del num_rows, epoch_steps
+    first = Task(num_agents, map_size) if tasks is None else Task.parse(next(iter(tasks)))
+    return make_random_pomapf(first.num_agents, first.map_size, density, **kwargs)
+
+
 def register_envs() -> None:
     """Register the ids once (idempotent)."""
     for env_id, entry_point in (
         (RANDOM_ENV_ID, "sb3_sacha.envs.registration:make_random_pomapf"),
         (MOVINGAI_ENV_ID, "sb3_sacha.envs.registration:make_movingai_pomapf"),
+        (CURRICULUM_ENV_ID, "sb3_sacha.envs.registration:make_curriculum_task_env"),
     ):
         if env_id not in gym.registry:
             # The step limit is the environment's own (it reports it in its metrics), so no TimeLimit wrapper.
@@ -72,3 +97,24 @@ def make_pomapf(env_id: str, **kwargs: Any) -> POMAPFEnv:
     if not isinstance(env, POMAPFEnv):
         raise TypeError(f"{env_id!r} does not build a POMAPFEnv")
     return env
+
+
+def make_mapf_vec_env(env_id: str, instances: int = 1, env_kwargs: dict[str, Any] | None = None,
+                      seed: int | None = None) -> VecEnv:
+    """The VecEnv of a registered MAPF id: the one function that maps ids to environments.
+
+    ``POMAPF-Curriculum-v0`` gives a :class:`~sb3_sacha.envs.curriculum_vec_env.CurriculumVecEnv` built with
+    ``env_kwargs`` and ``seed`` (its rows come from ``env_kwargs["num_rows"]``; ``instances`` does not apply); any
+    other id an :class:`~sb3_sacha.envs.AgentVecEnv` of ``instances`` environments built by :func:`make_pomapf`
+    with ``env_kwargs``, seeded with ``seed`` when one is given.
+    """
+    kwargs = dict(env_kwargs or {})
+    if env_id == CURRICULUM_ENV_ID:
+        # imported here: the curriculum env builds its instances with make_random_pomapf from this module
+        from sb3_sacha.envs.curriculum_vec_env import CurriculumVecEnv
+
+        return CurriculumVecEnv(**kwargs, seed=seed)
+    venv = AgentVecEnv([partial(make_pomapf, env_id, **kwargs) for _ in range(instances)])
+    if seed is not None:
+        venv.seed(seed)
+    return venv

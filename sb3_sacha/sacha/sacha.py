@@ -23,7 +23,7 @@ from torch.nn import functional as F
 from sb3_sacha.common.buffers import MultiAgentReplayBuffer
 from sb3_sacha.common.callbacks import EpisodeMetricsCallback
 from sb3_sacha.envs.pomapf import POMAPFEnv
-from sb3_sacha.envs.registration import make_pomapf
+from sb3_sacha.envs.registration import make_mapf_vec_env
 from sb3_sacha.envs.vec_env import AgentVecEnv
 from sb3_sacha.sacha import losses
 from sb3_sacha.sacha.imitation import DAggerSettings, Expert, behaviour_clone
@@ -62,18 +62,15 @@ def make_target_entropy_schedule(value: str | float | Schedule, n_actions: int) 
 def as_agent_vec_env(env: GymEnv | str | None) -> Any:
     """Wrap a MAPF environment (or a registered id) into an :class:`AgentVecEnv`; VecEnvs pass through.
 
-    ``"POMAPF-Curriculum-v0"`` gives a :class:`~sb3_sacha.common.curriculum.CurriculumVecEnv` with its defaults
-    (pass a ``CurriculumCallback`` to ``learn`` to promote tasks). A POMAPFEnv may come wrapped as
+    An id goes to :func:`~sb3_sacha.envs.registration.make_mapf_vec_env` with its defaults: one instance, or for
+    ``"POMAPF-Curriculum-v0"`` a :class:`~sb3_sacha.envs.curriculum_vec_env.CurriculumVecEnv` (pass a
+    ``CurriculumCallback`` to ``learn`` to promote tasks). A POMAPFEnv may come wrapped as
     ``gymnasium.make("POMAPF-v0", ...)`` returns it; AgentVecEnv honours its TimeLimit and refuses other wrappers.
     """
     if env is None:
         return None
     if isinstance(env, str):
-        from sb3_sacha.common.curriculum import CURRICULUM_ENV_ID, CurriculumVecEnv
-
-        if env == CURRICULUM_ENV_ID:
-            return CurriculumVecEnv()
-        return AgentVecEnv([lambda: make_pomapf(env)])
+        return make_mapf_vec_env(env)
     if isinstance(getattr(env, "unwrapped", None), POMAPFEnv):  # a POMAPFEnv, or a gymnasium wrapper around one
         return AgentVecEnv([lambda: env])
     return env

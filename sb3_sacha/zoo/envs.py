@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-from functools import partial
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
-from sb3_sacha.common.curriculum import CURRICULUM_ENV_ID, CurriculumVecEnv, Task
-from sb3_sacha.envs.registration import RANDOM_ENV_ID, make_pomapf
+from sb3_sacha.common.curriculum import Task
+from sb3_sacha.envs.registration import CURRICULUM_ENV_ID, RANDOM_ENV_ID, make_mapf_vec_env
 from sb3_sacha.envs.vec_env import AgentVecEnv
 from sb3_sacha.zoo.config import ZooConfigError
 
@@ -35,25 +34,21 @@ def task_kwargs(env_kwargs: dict[str, Any]) -> dict[str, Any]:
 
 
 def make_agent_vec_env(env_id: str, instances: int, env_kwargs: dict[str, Any], seed: int | None) -> AgentVecEnv:
-    """``instances`` environments of the registered id ``env_id`` (built with ``env_kwargs``), one row per agent."""
+    """``instances`` environments of the registered id ``env_id`` (built with ``env_kwargs``), one row per agent.
+
+    For ``POMAPF-Curriculum-v0`` (evaluation and enjoy) the environments play the curriculum's first task.
+    """
     if env_id == CURRICULUM_ENV_ID:
         env_id, env_kwargs = RANDOM_ENV_ID, task_kwargs(env_kwargs)
-    try:
-        make_pomapf(env_id, **env_kwargs)  # fail here, with the id in the message, rather than inside AgentVecEnv
-        venv = AgentVecEnv([partial(make_pomapf, env_id, **env_kwargs) for _ in range(instances)])
-    except (TypeError, ValueError, FileNotFoundError) as error:
-        raise ZooConfigError(f"{env_id} with env_kwargs {env_kwargs}: {error}") from error
-    venv.seed(seed)
-    return venv
+    return cast(AgentVecEnv, make_train_env(env_id, instances, env_kwargs, seed))
 
 
 def make_train_env(env_id: str, instances: int, env_kwargs: dict[str, Any], seed: int | None) -> VecEnv:
-    """The training env: a :class:`CurriculumVecEnv` for ``POMAPF-Curriculum-v0``, else an AgentVecEnv."""
-    if env_id != CURRICULUM_ENV_ID:
-        return make_agent_vec_env(env_id, instances, env_kwargs, seed)
+    """The training env of :func:`~sb3_sacha.envs.registration.make_mapf_vec_env` (a CurriculumVecEnv for
+    ``POMAPF-Curriculum-v0``, else an AgentVecEnv); a bad id or keyword raises :class:`ZooConfigError`."""
     try:
-        return CurriculumVecEnv(**env_kwargs, seed=seed)
-    except (TypeError, ValueError) as error:
+        return make_mapf_vec_env(env_id, instances, env_kwargs, seed)
+    except (TypeError, ValueError, FileNotFoundError) as error:
         raise ZooConfigError(f"{env_id} with env_kwargs {env_kwargs}: {error}") from error
 
 

@@ -17,14 +17,14 @@ from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
 from sb3_sacha.common.callbacks import EpisodeMetricsCallback, ResumableCheckpointCallback, checkpoint_replay_buffer
-from sb3_sacha.common.curriculum import CURRICULUM_ENV_ID
+from sb3_sacha.envs.registration import CURRICULUM_ENV_ID
 from sb3_sacha.sacha import SACHA
 from sb3_sacha.sacha.sacha import _heuristic_norm_of, same_row_observation
 from sb3_sacha.zoo.config import ZooConfigError, check_hyperparams, read_config
 from sb3_sacha.zoo.envs import EVAL_ENV_SEED_OFFSET, create_test_env, make_agent_vec_env, make_train_env
 from sb3_sacha.zoo.registry import SACHA_ALGOS, register_zoo
 
-CURRICULUM_CALLBACK = "sb3_sacha.common.curriculum.CurriculumCallback"
+CURRICULUM_CALLBACK = "sb3_sacha.common.callbacks.CurriculumCallback"
 
 
 def _with_curriculum_callback(callback: Any) -> list[Any]:

@@ -6,6 +6,7 @@ from typing import Any
 
 import optuna
 
+from sb3_sacha.envs.registration import register_envs
 from sb3_sacha.sacha import SACHA
 
 #: rl-zoo algorithm names: SACHA ("AttnPolicy") and SACHA(C) ("AttnCommPolicy", set by its config)
@@ -40,8 +41,7 @@ def register_zoo() -> None:
     """Add ``sacha`` and ``sacha_c`` to rl_zoo3's algorithms and hyperparameter samplers (idempotent)."""
     from rl_zoo3 import hyperparams_opt, utils
 
-    import sb3_sacha.common.curriculum  # noqa: F401  (registers POMAPF-Curriculum-v0)
-
+    register_envs()  # POMAPF-v0, POMAPF-MovingAI-v0 and POMAPF-Curriculum-v0 (done on import of sb3_sacha too)
     for name in SACHA_ALGOS:
         utils.ALGOS[name] = SACHA
         hyperparams_opt.HYPERPARAMS_SAMPLER[name] = sample_sacha_params
