@@ -75,8 +75,8 @@ def test_a_slot_memory_follows_its_neighbour_and_a_newcomer_starts_from_zero() -
 
 
 def test_every_slot_runs_the_gru_and_carries_each_memory_with_its_neighbour() -> None:
-    extractor = model().policy.actor.extractor
-    assert extractor.slot_memory == "every_slot" and extractor.hidden_size == 3 * (SMALL["features_dim"] + 1)
+    extractor = model(features_extractor_kwargs={"slot_memory": "every_slot"}).policy.actor.extractor
+    assert extractor.hidden_size == 3 * (SMALL["features_dim"] + 1)
     first, second = hand_made([[0, 1, 2]]), hand_made([[0, 2, 1]])  # the two neighbours swap slots
     second = second._replace(neighbor_rows=th.tensor([[0, 2, 1]]))
     with th.no_grad():
@@ -91,8 +91,8 @@ def test_every_slot_runs_the_gru_and_carries_each_memory_with_its_neighbour() ->
 
 
 def test_own_slot_memory_is_one_memory_per_agent() -> None:
-    extractor = model(features_extractor_kwargs={"slot_memory": "own_slot"}).policy.actor.extractor
-    assert extractor.hidden_size == SMALL["features_dim"]
+    extractor = model().policy.actor.extractor  # the default
+    assert extractor.slot_memory == "own_slot" and extractor.hidden_size == SMALL["features_dim"]
     obs = hand_made([[0, 1, 2], [1, 0, -1], [2, 0, -1]])
     with th.no_grad():
         _, state = extractor.forward_memory(obs, None)
@@ -187,7 +187,9 @@ def test_the_defaults_are_written_into_the_model_and_old_files_load_with_the_old
 def test_the_shipped_models_keep_their_architecture() -> None:
     from sb3_sacha import load_pretrained
 
-    sacha = load_pretrained("sacha")
-    extractor = sacha.policy.actor.extractor
-    assert extractor.slot_memory == "own_slot" and extractor.attention.norm is not None
-    assert sacha.policy.actor_target is None
+    sacha, sacha_c = load_pretrained("sacha"), load_pretrained("sacha_c")
+    for model in (sacha, sacha_c):
+        extractor = model.policy.actor.extractor
+        assert extractor.slot_memory == "own_slot" and extractor.attention.norm is not None
+    assert sacha.policy.actor_target is not None and sacha.actor_loss == "counterfactual"  # trained by SACHA's own loss
+    assert sacha_c.policy.actor_target is None  # saved before the options were recorded: the values it was built with

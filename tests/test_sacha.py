@@ -292,7 +292,9 @@ def test_permuting_agents_permutes_outputs(policy: str) -> None:
         logits, memory = model.actor(obs, hidden)
         logits_p, memory_p = model.actor(permuted, hidden_p)
     th.testing.assert_close(logits_p, logits[perm], rtol=1e-5, atol=1e-5)
-    slot_memories = slice(0, model.policy.hidden_size - obs.fov.shape[1])  # the slot identities depend on the numbering
+    # with a memory per slot, the slot identities that end the state depend on the numbering
+    every_slot = model.policy.actor.extractor.slot_memory == "every_slot"
+    slot_memories = slice(0, model.policy.hidden_size - (obs.fov.shape[1] if every_slot else 0))
     th.testing.assert_close(memory_p[:, slot_memories], memory[perm][:, slot_memories], rtol=1e-5, atol=1e-5)
     actions = th.randint(0, 5, (n,))
     expected = critic_q(model, obs, actions)[:, perm]

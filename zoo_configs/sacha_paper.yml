@@ -10,9 +10,10 @@
 #   * every agent samples in rollouts (greedy_rollouts 0);
 #   * the heuristic channel normalised as in the authors' code (heuristic_norm global; the paper does not fix it);
 #   * the attended tokens summed, without the residual connection and LayerNorm the default keeps around the
-#     attention (attention_residual False; learning needs them, docs/algorithm.md).
-# Already the paper's form by default: the counterfactual actor loss (Eq. 5-6), the target actor in Eq. 3, a GRU
-#   memory per slot, 1-step TD targets.
+#     attention (attention_residual False; learning needs them, docs/algorithm.md);
+#   * a GRU memory per slot (slot_memory every_slot; the default keeps one per agent, docs/algorithm.md).
+# Already the paper's form by default: the counterfactual actor loss (Eq. 5-6), the target actor in Eq. 3, 1-step TD
+#   targets.
 # Not fixed by the paper, kept from the defaults: the "cpu" network widths ("paper" gives the authors' widths, slow
 #   on a CPU), learning rate 3e-4 -> 3e-5, batch 256 agent rows, buffer 1M, vertex_conflicts lowest_index (the
 #   authors' environment), the curriculum's promotion rule of sacha.yml.

@@ -204,7 +204,7 @@ class HeuristicAttentionExtractor(BaseFeaturesExtractor):
         num_heads: int = 2,
         memory: bool = True,
         attention_residual: bool = True,
-        slot_memory: str = "every_slot",
+        slot_memory: str = "own_slot",
     ) -> None:
         if slot_memory not in SLOT_MEMORIES:
             raise ValueError(f"slot_memory must be one of {SLOT_MEMORIES}, got {slot_memory!r}")
@@ -358,7 +358,7 @@ def neighbor_action_onehot(actions: th.Tensor, obs: MultiAgentObservation) -> th
 
 #: the policy options whose defaults follow the paper, with their values today and in models saved before a model
 #: recorded them (its ``policy_kwargs`` lacking them): :func:`with_architecture` writes them out explicitly
-ARCHITECTURE = {"target_actor": True, "attention_residual": True, "slot_memory": "every_slot"}
+ARCHITECTURE = {"target_actor": True, "attention_residual": True, "slot_memory": "own_slot"}
 LEGACY_ARCHITECTURE = {"target_actor": False, "attention_residual": True, "slot_memory": "own_slot"}
 EXTRACTOR_OPTIONS = ("attention_residual", "slot_memory")
 
