@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from sittings import SittingCallback, append_row, save_checkpoint, set_threads, sitting_parser
+from sittings import SittingCallback, append_row, open_sitting, save_checkpoint, sitting_parser
 
 from sb3_sacha import SACHA
 from sb3_sacha.common.callbacks import finished_episodes
@@ -89,12 +89,9 @@ def main() -> None:
     parser.add_argument("--rows", type=int, default=72, help="agent rows shared by the curriculum's instances")
     parser.add_argument("--buffer-size", type=int, default=500_000)
     args = parser.parse_args()
-    set_threads(args.threads)
-    args.out.mkdir(parents=True, exist_ok=True)
-    checkpoint = args.out / "checkpoint.zip"
-    env = CurriculumVecEnv(num_rows=args.rows, max_episode_steps=256, seed=args.seed)
-    if checkpoint.exists():
-        model = SACHA.load(checkpoint, env=env)
+    checkpoint, env, model = open_sitting(args, lambda seed: CurriculumVecEnv(num_rows=args.rows, max_episode_steps=256,
+                                                                              seed=seed))
+    if model is not None:
         print(f"resuming {checkpoint} at {model.num_timesteps} agent-steps, {model.curriculum}", flush=True)
     else:
         model = SACHA(args.policy, env, buffer_size=args.buffer_size, seed=args.seed)

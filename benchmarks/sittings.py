@@ -6,7 +6,7 @@ import argparse
 import csv
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -56,6 +56,25 @@ def set_threads(threads: int) -> None:
     except ImportError:
         return
     numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+
+
+def open_sitting(args: argparse.Namespace, make_env: Callable[[int], Any]) -> tuple[Path, Any, Any | None]:
+    """Start a sitting: threads, the run's folder, its environment and, when ``OUT/checkpoint.zip`` exists, the model
+    resumed from it (else None). A resumed sitting seeds its environment anew, so it does not replay the first
+    sitting's episodes.
+
+    :param args: the parsed :func:`sitting_parser` options.
+    :param make_env: builds the run's environment from a seed.
+    :return: the checkpoint path, the environment and the resumed model or None.
+    """
+    from sb3_sacha import SACHA
+
+    set_threads(args.threads)
+    args.out.mkdir(parents=True, exist_ok=True)
+    checkpoint = args.out / "checkpoint.zip"
+    resuming = checkpoint.exists()
+    env = make_env(args.seed + int(time.time()) % 10_000 if resuming else args.seed)
+    return checkpoint, env, SACHA.load(checkpoint, env=env) if resuming else None
 
 
 def save_checkpoint(model: Any, out: Path, wall_s: float) -> Path:

@@ -15,7 +15,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from sittings import SittingCallback, append_row, save_checkpoint, set_threads, sitting_parser
+from sittings import SittingCallback, append_row, open_sitting, save_checkpoint, sitting_parser
 
 from sb3_sacha import SACHA, AgentVecEnv
 from sb3_sacha.envs import POMAPFEnv
@@ -68,12 +68,8 @@ def main() -> None:
     parser = sitting_parser(__doc__)
     parser.add_argument("--schedule", type=int, default=6_000_000, help="agent-steps over which beta anneals 1 -> 0.2")
     args = parser.parse_args()
-    set_threads(args.threads)
-    args.out.mkdir(parents=True, exist_ok=True)
-    checkpoint = args.out / "checkpoint.zip"
-    venv = make_env(args.seed + int(time.time()) % 10_000 if checkpoint.exists() else args.seed)
-    if checkpoint.exists():
-        model = SACHA.load(checkpoint, env=venv)
+    checkpoint, venv, model = open_sitting(args, make_env)
+    if model is not None:
         print(f"resuming {checkpoint} at {model.pretrain_timesteps} agent-steps", flush=True)
     else:
         model = SACHA(args.policy, venv, seed=args.seed)

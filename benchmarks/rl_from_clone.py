@@ -1,0 +1,143 @@
+"""SACHA's own training continued from a planner warm start, on the warm start's crowd pool, resumable in sittings.
+
+    python benchmarks/rl_from_clone.py --clone benchmarks/runs/sacha_warm_start/checkpoint.zip \\
+        --out benchmarks/runs/sacha_rl --hours 2
+    python benchmarks/rl_from_clone.py --out benchmarks/runs/sacha_rl --hours 2     # resumes OUT/checkpoint.zip
+
+The first sitting builds a SACHA model with the paper's algorithm (counterfactual actor loss, Eq. 5-6, and the
+target actor of Eq. 3), copies the clone's actor into it, and measures the clone's mean action entropy on its
+own (sampled) rollouts of the pool; the learned temperature then aims at that entropy, so that the policy keeps
+the spread that makes the sampled clone work in crowds. The actor waits ``--actor-delay`` gradient steps while the
+critic learns the clone's values, and a KL term towards the frozen clone (``anchor_coef``, linear from
+``--anchor-start`` to ``--anchor-end``) keeps it near the clone while the critic catches up.
+
+Every ``--checkpoint-minutes`` the model (policy, target networks, anchor, optimisers, temperature,
+``num_timesteps``) goes to ``OUT/checkpoint.zip`` and one line to ``OUT/progress.csv``: wall clock, agent-steps,
+gradient steps, the training success of the random-map and warehouse instances over their last episodes, the
+temperature and the losses. The replay buffer is not saved; a resumed sitting refills it.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from typing import Any
+
+import numpy as np
+import torch as th
+from sittings import SittingCallback, append_row, open_sitting, save_checkpoint, sitting_parser
+from stable_baselines3.common.utils import LinearSchedule
+from torch.nn import functional as F
+from warm_start import TASK_POOL, make_env
+
+from sb3_sacha import SACHA
+from sb3_sacha.common.callbacks import finished_episodes
+
+FIELDS = ("wall_s", "agent_steps", "n_updates", "random_success", "warehouse_success", "warehouse_avg_step",
+          "episodes", "ent_coef", "entropy", "actor_loss", "critic_loss")
+WAREHOUSE = [index for index, task in enumerate(TASK_POOL) if task[1] is None]
+
+
+def clone_entropy(model: SACHA, steps: int) -> float:
+    """Mean entropy (nats) of the model's action distribution over ``steps`` vector steps of its sampled rollouts."""
+    venv = model.get_env()
+    obs, hidden, values = venv.reset(), None, []
+    for _ in range(steps):
+        logits, hidden = model.policy.action_logits(obs, hidden)
+        log_probs = F.log_softmax(logits, dim=-1)
+        values.append(float(-(log_probs.exp() * log_probs).sum(-1).mean()))
+        actions = th.distributions.Categorical(logits=logits).sample().numpy()
+        obs, _, dones, _ = venv.step(actions)
+        hidden = np.where(dones[:, None], 0.0, hidden).astype(np.float32) if hidden is not None else None
+    return float(np.mean(values))
+
+
+def build(args: Any, venv: Any) -> SACHA:
+    """A paper-algorithm SACHA model holding the clone's actor (and a target actor copied from it)."""
+    clone = SACHA.load(args.clone, env=venv)
+    entropy = clone_entropy(clone, args.entropy_steps) if args.target_entropy is None else args.target_entropy
+    print(f"clone {args.clone}: {clone.pretrain_timesteps} agent-steps of warm start, entropy {entropy:.3f} nats", flush=True)
+    policy_kwargs = {**clone.policy_kwargs, "target_actor": True}
+    model = SACHA(
+        type(clone.policy), venv, actor_loss="counterfactual", policy_kwargs=policy_kwargs, seed=args.seed,
+        learning_rate=args.learning_rate, buffer_size=args.buffer_size, learning_starts=2 * args.batch_size,
+        batch_size=args.batch_size, train_freq=args.train_freq, gradient_steps=1, greedy_rollouts=0.0,
+        ent_coef=f"auto_{args.ent_coef}", target_entropy=entropy, actor_delay=args.actor_delay,
+        anchor_coef=LinearSchedule(args.anchor_start, args.anchor_end, 1.0),
+    )
+    missing = model.policy.load_state_dict(clone.policy.state_dict(), strict=False).missing_keys
+    assert all(key.startswith("actor_target") for key in missing), missing
+    model.policy.actor_target.load_state_dict(model.policy.actor.state_dict())
+    model.pretrain_timesteps, model.pretrain_total = clone.pretrain_timesteps, clone.pretrain_total
+    model.pretrain_settings = clone.pretrain_settings
+    model.clone_entropy = entropy
+    return model
+
+
+class Progress(SittingCallback):
+    """Checkpoint and one CSV line every ``interval_s`` seconds; per-group training success over the last episodes."""
+
+    def __init__(self, *args: Any, instance: np.ndarray) -> None:
+        super().__init__(*args)
+        self.instance = instance
+        self.success: dict[str, deque[float]] = {"random": deque(maxlen=60), "warehouse": deque(maxlen=20)}
+        self.warehouse_steps: deque[float] = deque(maxlen=20)
+        self.episodes = 0
+
+    def _on_step(self) -> bool:
+        for row, metrics in finished_episodes(self.locals.get("infos", ())):
+            group = "warehouse" if int(self.instance[row]) in WAREHOUSE else "random"
+            self.success[group].append(float(metrics["success"]))
+            if group == "warehouse":
+                self.warehouse_steps.append(float(metrics["avg_step"]))
+            self.episodes += 1
+        return super()._on_step()
+
+    def checkpoint(self, now: float) -> None:
+        logged = self.model.logger.name_to_value
+
+        def mean(values: deque[float]) -> Any:
+            return round(float(np.mean(values)), 3) if values else ""
+
+        row = {
+            "wall_s": self.wall(now), "agent_steps": self.model.num_timesteps, "n_updates": self.model._n_updates,
+            "random_success": mean(self.success["random"]), "warehouse_success": mean(self.success["warehouse"]),
+            "warehouse_avg_step": mean(self.warehouse_steps), "episodes": self.episodes,
+            **{key: round(float(logged.get(f"train/{key}", float("nan"))), 4)
+               for key in ("ent_coef", "entropy", "actor_loss", "critic_loss")},
+        }
+        save_checkpoint(self.model, self.out, row["wall_s"])
+        append_row(self.out / "progress.csv", FIELDS, row)
+
+
+def main() -> None:
+    parser = sitting_parser(__doc__)
+    parser.add_argument("--clone", help="the warm-start checkpoint to continue (first sitting only)")
+    parser.add_argument("--total", type=int, default=6_000_000, help="agent-steps of the whole run (schedules)")
+    parser.add_argument("--actor-delay", type=int, default=1_500, help="critic-only gradient steps first")
+    parser.add_argument("--anchor-start", type=float, default=1.0)
+    parser.add_argument("--anchor-end", type=float, default=0.1)
+    parser.add_argument("--ent-coef", type=float, default=0.02, help="initial temperature")
+    parser.add_argument("--target-entropy", type=float, default=None, help="default: the clone's measured entropy")
+    parser.add_argument("--entropy-steps", type=int, default=40)
+    parser.add_argument("--learning-rate", type=float, default=1e-4)
+    parser.add_argument("--batch-size", type=int, default=360, help="agent rows per gradient step")
+    parser.add_argument("--train-freq", type=int, default=2, help="vector steps per gradient step")
+    parser.add_argument("--buffer-size", type=int, default=1_000_000)
+    args = parser.parse_args()
+    checkpoint, venv, model = open_sitting(args, make_env)
+    resuming = model is not None
+    if model is not None:
+        print(f"resuming {checkpoint} at {model.num_timesteps} agent-steps, {model._n_updates} gradient steps", flush=True)
+    elif args.clone:
+        model = build(args, venv)
+    else:
+        parser.error("--clone is needed for the first sitting")
+    wall_offset = float(getattr(model, "wall_clock_s", 0.0))
+    progress = Progress(args.out, args.checkpoint_minutes * 60, time.time() + args.hours * 3600, wall_offset,
+                        instance=np.asarray(venv.agent_instance))
+    model.learn(args.total, callback=progress, log_interval=10**9, reset_num_timesteps=not resuming)
+
+
+if __name__ == "__main__":
+    main()
