@@ -450,3 +450,19 @@ def test_anchor_kl_is_the_kl_from_the_anchor_and_keeps_the_actor_near_it(tmp_pat
     assert continued.policy.actor_anchor is None
     continued.learn(30)
     assert continued.policy.actor_anchor is not None
+
+
+def test_replay_buffer_class_is_honoured_and_must_sample_whole_steps() -> None:
+    class CountingBuffer(MultiAgentReplayBuffer):
+        samples = 0
+
+        def sample(self, *args, **kwargs):
+            CountingBuffer.samples += 1
+            return super().sample(*args, **kwargs)
+
+    model = small_model(replay_buffer_class=CountingBuffer).learn(60)
+    assert isinstance(model.replay_buffer, CountingBuffer) and CountingBuffer.samples > 0
+    from stable_baselines3.common.buffers import ReplayBuffer
+
+    with pytest.raises(ValueError, match="replay_buffer_class must be a MultiAgentReplayBuffer subclass"):
+        small_model(replay_buffer_class=ReplayBuffer)

@@ -212,6 +212,8 @@ class SACHA(OffPolicyAlgorithm):
     :param anchor_coef: weight of KL(pi_anchor || pi) added to the actor loss, a number or a schedule of SB3's
         progress_remaining; pi_anchor is a frozen copy of the actor taken when ``learn`` first runs with a positive
         weight (e.g. the warm-started clone) and saved with the policy. 0 (default) is the paper's actor loss.
+    :param replay_buffer_class: a :class:`~sb3_sacha.common.buffers.MultiAgentReplayBuffer` subclass (it is the
+        default): the critic needs whole vector steps in a batch, which SB3's buffers do not sample.
     :param n_steps: length of the TD returns: 1 is Eq. 3 as written; ``n > 1`` sums the rewards of up to n steps of
         the episode before bootstrapping with gamma^n, as DHC (whose rewards the paper uses) does (docs/algorithm.md).
     Other parameters as in SB3's SAC; ``buffer_size``, ``learning_starts`` and ``batch_size`` count agent rows.
@@ -250,6 +252,7 @@ class SACHA(OffPolicyAlgorithm):
         actor_neighbor_actions: str = "replay",
         actor_delay: int = 0,
         anchor_coef: float | Schedule = 0.0,
+        replay_buffer_class: type[MultiAgentReplayBuffer] | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,
         policy_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
@@ -267,6 +270,10 @@ class SACHA(OffPolicyAlgorithm):
                         ent_coef, target_entropy, target_update_interval, n_steps, greedy_rollouts, stats_window_size)
         if not _is_int(actor_delay) or actor_delay < 0:
             raise ValueError(f"SACHA: actor_delay must be an integer >= 0, got {actor_delay!r}")
+        if replay_buffer_class is not None and not (isinstance(replay_buffer_class, type)
+                                                    and issubclass(replay_buffer_class, MultiAgentReplayBuffer)):
+            raise ValueError("SACHA: replay_buffer_class must be a MultiAgentReplayBuffer subclass (the critic needs whole "
+                             f"vector steps in a batch), got {replay_buffer_class!r}")
         if not callable(anchor_coef) and not (_is_real(anchor_coef) and anchor_coef >= 0):
             raise ValueError(f"SACHA: anchor_coef must be a number >= 0 or a schedule, got {anchor_coef!r}")
         super().__init__(
@@ -280,7 +287,7 @@ class SACHA(OffPolicyAlgorithm):
             gamma,
             train_freq,
             gradient_steps,
-            replay_buffer_class=MultiAgentReplayBuffer,
+            replay_buffer_class=replay_buffer_class or MultiAgentReplayBuffer,
             replay_buffer_kwargs=replay_buffer_kwargs,
             policy_kwargs=with_architecture(policy_kwargs),
             stats_window_size=stats_window_size,
@@ -316,7 +323,7 @@ class SACHA(OffPolicyAlgorithm):
         self.policy = self.policy_class(self.observation_space, self.action_space, self.lr_schedule, **self.policy_kwargs)
         self.policy = self.policy.to(self.device)
         if self.replay_buffer is None:
-            self.replay_buffer = MultiAgentReplayBuffer(
+            self.replay_buffer = self.replay_buffer_class(
                 self.buffer_size, self.observation_space, self.action_space, device=self.device, n_envs=self.n_envs,
                 hidden_size=self.policy.hidden_size, n_steps=self.n_steps, gamma=self.gamma, **self.replay_buffer_kwargs,
             )
@@ -505,15 +512,6 @@ class SACHA(OffPolicyAlgorithm):
         return self
 
     # ------------------------------------------------------------------ SB3 plumbing
-    def predict(  # type: ignore[override]
-        self,
-        observation: dict[str, np.ndarray],
-        state: np.ndarray | None = None,
-        episode_start: np.ndarray | None = None,
-        deterministic: bool = False,
-    ) -> tuple[np.ndarray, np.ndarray | None]:
-        return self.policy.predict(observation, state, episode_start, deterministic)
-
     def learn(self: SelfSACHA, total_timesteps: int, callback: MaybeCallback = None, log_interval: int = 4,
               tb_log_name: str = "SACHA", reset_num_timesteps: bool = True, progress_bar: bool = False) -> SelfSACHA:
         """SB3's ``learn``; the MAPF episode metrics (``mapf/success_rate``, ``mapf/avg_step``,
