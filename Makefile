@@ -30,11 +30,11 @@ test: $(STAMP)
 
 # the shipped SACHA model plans for den312d beside PIBT and greedy (no training; under 3 minutes)
 demo: $(STAMP)
-	$(VPY) -m sb3_sacha.demo
+	$(VPY) -m sb3_sacha.cli.demo
 
 # a few minutes' training from scratch on small maps, with a learning curve
 train-demo: $(STAMP)
-	$(VPY) -m sb3_sacha.demo --train
+	$(VPY) -m sb3_sacha.cli.demo --train
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

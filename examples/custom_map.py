@@ -11,12 +11,11 @@ the current folder, then the maps and scenarios shipped in the package.
 import argparse
 from pathlib import Path
 
-import numpy as np
-
 from sb3_sacha import SACHA, AgentVecEnv, POMAPFEnv
 from sb3_sacha.baselines import GreedyPolicy
 from sb3_sacha.envs import load_map, make_pomapf
 from sb3_sacha.envs.maps import SCEN_PATH_ENV, find_scen_files
+from sb3_sacha.evaluation import rollout
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("--map", default="random-32-32-10", help="a .map path, or a name in $SB3_SACHA_MAPS")
@@ -42,15 +41,10 @@ model.save(args.out)
 
 
 def play(policy_for) -> dict:
-    """One episode of the scenario's instance."""
+    """The metrics of one episode of the scenario's instance (played by the benchmark's own rollout loop)."""
     env = AgentVecEnv([lambda: make_pomapf("POMAPF-MovingAI-v0", map=args.map, scen=scen, num_agents=args.agents,
                                            max_episode_steps=args.max_steps)])
-    policy, obs = policy_for(env), env.reset()
-    memory, start, infos = None, np.ones(env.num_envs, dtype=bool), [{}]
-    while "episode_metrics" not in infos[0]:
-        actions, memory = policy.predict(obs, memory, start, deterministic=True)
-        obs, _, start, infos = env.step(actions)
-    return infos[0]["episode_metrics"]
+    return rollout(env, policy_for(env))[0].env_metrics
 
 
 print(f"{args.map} ({grid.shape[0]}x{grid.shape[1]}), {scen}, {args.agents} agents, {model.num_timesteps} agent-steps")

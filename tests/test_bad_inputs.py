@@ -139,7 +139,7 @@ def cli(main: Callable, args: list[str], ctx: Ctx) -> str:
 
 
 def bench(ctx: Ctx, *args: str, data: bool = False) -> str:
-    from sb3_sacha.benchmark import main
+    from sb3_sacha.cli.benchmark import main
 
     folders = ["--maps-dir", ctx.f("maps"), "--scen-dir", ctx.f("scens")] if data else []
     message = cli(main, [*folders, "--quiet", *args], ctx)
@@ -157,20 +157,20 @@ def greedy(ctx: Ctx, *args: str, data: bool = False) -> str:
 
 
 def render(ctx: Ctx, *args: str) -> str:
-    from sb3_sacha.render import main
+    from sb3_sacha.cli.render import main
 
     message = cli(main, ["--policy", "greedy", "--map", MAP, "--max-steps", "8", *args], ctx)
     return message
 
 
 def demo(ctx: Ctx, *args: str) -> str:
-    from sb3_sacha.demo import main
+    from sb3_sacha.cli.demo import main
 
     return cli(main, [*args], ctx)
 
 
 def train(ctx: Ctx, *args: str) -> str:
-    from sb3_sacha.train import main
+    from sb3_sacha.cli.train import main
 
     logs = ctx.tmp / "logs"
     message = cli(main, ["-f", str(logs), *args], ctx)
@@ -214,7 +214,7 @@ def write_progress(ctx: Ctx, policy: str, corrupt: bool) -> None:
 
 
 def resume_case(ctx: Ctx, *args: str, policy: str = "pibt", corrupt: bool = False) -> str:
-    from sb3_sacha.benchmark import main
+    from sb3_sacha.cli.benchmark import main
 
     write_progress(ctx, policy, corrupt)
     message = cli(main, ["--quiet", "--policy", "greedy", "--maps", MAP, "--agents", "4", "--scen-files", "1",
@@ -366,10 +366,10 @@ CASES = [
     Case("train-i-payload", "continuing from a zip whose data runs code", "`train -i payload.zip`",
          lambda c: payload_refused(c, train(c, "-i", c.f("payload.zip")))),
     Case("enjoy-no-run", "enjoy on a folder without runs", "`enjoy -f DIR/nologs`",
-         lambda c: cli(__import__("sb3_sacha.enjoy", fromlist=["main"]).main, ["-f", str(c.tmp / "nologs")], c)),
+         lambda c: cli(__import__("sb3_sacha.cli.enjoy", fromlist=["main"]).main, ["-f", str(c.tmp / "nologs")], c)),
     Case("enjoy-no-model", "enjoy on a run folder without a model", "`enjoy -f DIR/logs` (an empty `sacha/POMAPF-v0_1`)",
          lambda c: (c.tmp.joinpath("logs", "sacha", "POMAPF-v0_1").mkdir(parents=True),
-                    cli(__import__("sb3_sacha.enjoy", fromlist=["main"]).main, ["-f", str(c.tmp / "logs")], c))[1]),
+                    cli(__import__("sb3_sacha.cli.enjoy", fromlist=["main"]).main, ["-f", str(c.tmp / "logs")], c))[1]),
     # the Python API: SACHA and POMAPFEnv arguments
     Case("api-gamma", "a discount above 1", "`SACHA(..., gamma=1.5)`", lambda c: raises(sacha(gamma=1.5))),
     Case("api-tau", "a negative Polyak rate", "`SACHA(..., tau=-1)`", lambda c: raises(sacha(tau=-1))),
@@ -398,7 +398,7 @@ CASES = [
          lambda c: raises(lambda: run_settings([Setting(MAP, Path("m"), 4, (), 8, 0), Setting(MAP, Path("m"), 4, (), 8, 1)],
                                                None, EnvSettings(), 0, True, False))),
     Case("api-render-fps", "zero frames per second", "`render_episode(..., fps=0)`",
-         lambda c: raises(lambda: __import__("sb3_sacha.render", fromlist=["x"]).render_episode(
+         lambda c: raises(lambda: __import__("sb3_sacha.evaluation", fromlist=["x"]).render_episode(
              "greedy", POMAPFEnv(np.zeros((4, 4), dtype=bool), num_agents=2), c.tmp / "e.gif", fps=0))),
     # the Python API: predict
     Case("api-predict-k", "an observation with K=2 slots for a K=3 model", "`model.predict(obs with fov[:, :2])`",

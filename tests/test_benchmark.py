@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from sb3_sacha import SACHA, AgentVecEnv
-from sb3_sacha.benchmark import main
+from sb3_sacha.cli.benchmark import main
 from sb3_sacha.envs import POMAPFEnv, load_map, load_scen, make_pomapf
 from sb3_sacha.envs.config import ACTION_DELTAS
 from sb3_sacha.evaluation import aggregate, format_table, judge_paths, read_solution, runner, validate_paths

@@ -8,8 +8,8 @@ import pytest
 from PIL import Image
 
 from sb3_sacha import SACHA, AgentVecEnv
+from sb3_sacha.cli.demo import DEMO_POLICIES, main
 from sb3_sacha.common.callbacks import TimeLimitCallback
-from sb3_sacha.demo import DEMO_POLICIES, main
 from sb3_sacha.envs import make_pomapf
 
 TINY = ["--train", "--agents", "2", "--size", "5", "--density", "0.0", "--max-steps", "8", "--episodes", "3",
@@ -83,7 +83,7 @@ def test_unwritable_save_is_refused_before_training(tmp_path) -> None:
 
 
 def test_a_failing_save_keeps_the_model(tmp_path, capsys, monkeypatch) -> None:
-    from sb3_sacha import demo
+    from sb3_sacha.cli import demo_training
 
     venv = AgentVecEnv([lambda: make_pomapf("POMAPF-v0", num_agents=2, map_size=5, density=0.0, max_episode_steps=8)])
     model = SACHA("AttnPolicy", venv, learning_starts=10, buffer_size=100)
@@ -95,7 +95,7 @@ def test_a_failing_save_keeps_the_model(tmp_path, capsys, monkeypatch) -> None:
         return original(path, *args, **kwargs)
 
     monkeypatch.setattr(model, "save", fail_once)
-    kept = demo.save_or_keep(model, str(tmp_path / "wanted.zip"))
+    kept = demo_training.save_or_keep(model, str(tmp_path / "wanted.zip"))
     assert kept.is_file() and str(kept) in capsys.readouterr().out
 
 

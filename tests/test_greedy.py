@@ -204,7 +204,7 @@ def test_greedy_policy_unwraps_and_rejects():
 def test_demo_main_writes_png(tmp_path, capsys):
     from PIL import Image
 
-    from sb3_sacha.demo import main
+    from sb3_sacha.cli.demo import main
 
     out = tmp_path / "final.png"
     results = main(["--train", "--policy", "greedy", "--agents", "2", "--size", "6", "--density", "0.1", "--max-steps", "8",

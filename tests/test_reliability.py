@@ -16,7 +16,7 @@ import torch as th
 from torch import nn
 
 from sb3_sacha import SACHA, AgentVecEnv
-from sb3_sacha.benchmark import main, progress_path
+from sb3_sacha.cli.benchmark import main, progress_path
 from sb3_sacha.common.curriculum import Curriculum
 from sb3_sacha.envs import make_pomapf
 from sb3_sacha.evaluation import runner
@@ -106,7 +106,7 @@ def test_a_failing_setting_keeps_the_others_and_says_resume(tmp_path, maps_dir, 
 
 def test_a_final_write_that_fails_keeps_the_results_in_a_temporary_file(tmp_path, maps_dir, scen_dir, capsys,
                                                                         monkeypatch) -> None:
-    from sb3_sacha import benchmark
+    from sb3_sacha.cli import benchmark
 
     out = tmp_path / "run.json"
     real = benchmark._write_results
@@ -259,7 +259,7 @@ def test_a_safely_loaded_model_trains_and_predicts_on_more_rows(tmp_path) -> Non
 
 # ------------------------------------------------------------------ train -i leaves nothing behind
 def test_train_from_a_bad_zip_makes_no_run_folder(tmp_path, capsys) -> None:
-    from sb3_sacha.train import main as train_main
+    from sb3_sacha.cli.train import main as train_main
 
     bad = tmp_path / "bad.zip"
     bad.write_bytes(b"PK\x05\x06" + b"\x00" * 18)  # an empty zip: no 'data'
@@ -269,17 +269,17 @@ def test_train_from_a_bad_zip_makes_no_run_folder(tmp_path, capsys) -> None:
 
 
 def test_render_keeps_a_picture_it_cannot_write(tmp_path, capsys, monkeypatch) -> None:
-    from sb3_sacha import render
+    from sb3_sacha.cli import render
 
     out = tmp_path / "episode.png"
-    real = render._save
+    real = render.save_episode
 
     def refuse_out(target: Path, *args) -> None:
         if Path(target) == out:
             raise PermissionError(13, "Permission denied")
         real(target, *args)
 
-    monkeypatch.setattr(render, "_save", refuse_out)
+    monkeypatch.setattr(render, "save_episode", refuse_out)
     code = render.main(["--policy", "greedy", "--map", MAP, "--agents", "4", "--max-steps", "8", "--out", str(out)])
     err = capsys.readouterr().err
     assert code == 1 and len(err.strip().splitlines()) == 1 and str(out) in err

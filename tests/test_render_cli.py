@@ -10,8 +10,9 @@ import pytest
 from PIL import Image
 
 from sb3_sacha import SACHA, AgentVecEnv
+from sb3_sacha.cli.render import main
 from sb3_sacha.envs import POMAPFEnv, load_map, make_pomapf
-from sb3_sacha.render import main, render_episode
+from sb3_sacha.evaluation import render_episode
 
 MAP = "random-32-32-10"
 

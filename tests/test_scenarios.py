@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from sb3_sacha.cli import main as cli_main
+from sb3_sacha.cli.scen import main
 from sb3_sacha.envs.heuristics import shortest_path_distances
 from sb3_sacha.envs.instances import connected_components, validate_instance
 from sb3_sacha.envs.maps import SHIPPED_MAPS_DIR, SHIPPED_SCEN_DIR, find_scen_files, load_map, parse_scen, read_scen
 from sb3_sacha.envs.scenarios import format_scen, generate_scenarios, save_scen, scen_filename
-from sb3_sacha.scen import main
 
 SHIPPED_MAPS = ["random-32-32-10", "random-32-32-20", "random-64-64-10", "random-64-64-20", "den312d",
                 "warehouse-10-20-10-2-1"]

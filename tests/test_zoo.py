@@ -15,10 +15,10 @@ import yaml
 from stable_baselines3.common.save_util import load_from_pkl
 
 from sb3_sacha import SACHA
+from sb3_sacha.cli.enjoy import main as enjoy_main
+from sb3_sacha.cli.train import main as train_main
 from sb3_sacha.common.buffers import MultiAgentReplayBuffer
 from sb3_sacha.common.curriculum import CURRICULUM_ENV_ID
-from sb3_sacha.enjoy import main as enjoy_main
-from sb3_sacha.train import main as train_main
 from sb3_sacha.zoo import SACHA_ALGOS, SACHAExperimentManager, ZooConfigError, default_config, load_entry, register_zoo
 
 REPO = Path(__file__).resolve().parent.parent
@@ -136,7 +136,7 @@ def test_one_optimize_trial(tmp_path) -> None:
 def test_killed_run_resumes_timesteps_buffer_and_curriculum_stage(tmp_path, capsys) -> None:
     config, logs = write_config(tmp_path / "grow.yml"), tmp_path / "logs"
     run = logs / "sacha" / f"{CURRICULUM_ENV_ID}_1"
-    command = [sys.executable, "-m", "sb3_sacha.train", "--env", CURRICULUM_ENV_ID, "-conf", str(config), "-f", str(logs),
+    command = [sys.executable, "-m", "sb3_sacha.cli.train", "--env", CURRICULUM_ENV_ID, "-conf", str(config), "-f", str(logs),
                "--seed", "0", "--eval-freq", "-1", "--save-freq", "240", "--save-replay-buffer", "-n", "10000000"]
     with open(tmp_path / "run.log", "w") as log:
         process = subprocess.Popen(command, cwd=REPO, stdout=log, stderr=subprocess.STDOUT, env={**os.environ, **THREADS})

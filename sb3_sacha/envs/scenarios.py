@@ -10,7 +10,7 @@ uniformly from the free cells of each start's connected component (on a map of o
 free cells), so every goal is reachable from its start. A start and its own goal may coincide (length 0), as in
 MovingAI's random scenarios. File ``k`` (1-based) of map ``m`` with seed ``s`` uses its own generator,
 ``numpy.random.default_rng([s, crc32(m), k])``: the files do not depend on how many are generated, and maps
-generated with the same seed get unrelated draws. The command line is ``sb3-sacha scen`` (:mod:`sb3_sacha.scen`).
+generated with the same seed get unrelated draws. The command line is ``sb3-sacha scen`` (:mod:`sb3_sacha.cli.scen`).
 """
 
 from __future__ import annotations

@@ -1,18 +1,20 @@
 """Batched rollouts of the evaluation protocol: every instance of a setting in one :class:`AgentVecEnv`.
 
 A *setting* is (map, number of agents); its instances are the first n agents of each of its scenario files.
-All instances are stepped together and the policy is called once per step for all their agents; an instance
-that finishes leaves the batch of the model (its rows stay), and only its first episode is recorded.
+All instances are stepped together by :func:`~sb3_sacha.evaluation.rollouts.rollout` and the policy is called once
+per step for all their agents; an instance that finishes leaves the batch of the model (its rows stay), and only its
+first episode is recorded.
 """
 
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 import time
 import zlib
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +30,7 @@ from sb3_sacha.envs.vec_env import AgentVecEnv
 from sb3_sacha.evaluation.metrics import EpisodeMetrics, aggregate, judge_paths, validate_paths
 from sb3_sacha.evaluation.paper import paper_avg_step
 from sb3_sacha.evaluation.policies import PolicySource
+from sb3_sacha.evaluation.rollouts import Episode, rollout
 from sb3_sacha.evaluation.solutions import make_solution
 
 __all__ = ["EnvSettings", "Episode", "Setting", "build_envs", "check_settings", "rollout", "run_setting", "run_settings",
@@ -61,15 +64,6 @@ class Setting:
     index: int = 0  # position in the protocol: the order of the results (seeds derive from map and agents, not from it)
 
 
-@dataclass
-class Episode:
-    """The first episode of one instance: its paths (n, T + 1, 2) and the environment's own episode metrics."""
-
-    scen: Path
-    paths: np.ndarray
-    env_metrics: dict[str, Any] = field(repr=False)
-
-
 def build_envs(setting: Setting, env_settings: EnvSettings) -> list[POMAPFEnv]:
     """One POMAPFEnv per scenario file, pinned to the instance "first n agents of the file"."""
     grid = load_map(setting.map_path)
@@ -93,38 +87,8 @@ def build_envs(setting: Setting, env_settings: EnvSettings) -> list[POMAPFEnv]:
     return envs
 
 
-def rollout(venv: AgentVecEnv, policy: Any, active_filter: Any = None, deterministic: bool = True) -> list[Episode | None]:
-    """Step every instance of ``venv`` until each has finished its first episode; one :class:`Episode` per instance.
-
-    ``policy.predict`` gets all rows every step; ``active_filter`` (an ActiveRowsModel), when given, is told which
-    rows still belong to running instances. Paths come from the rows' positions, the final cells of a finished
-    instance from its terminal observation (the VecEnv has already reset it).
-    """
-    row_instance = venv.agent_instance
-    starts, counts = venv.env_row_starts, venv.agent_counts
-    limit = int(max(env.max_episode_steps for env in venv.envs))
-    trajectory = np.empty((limit + 1, venv.num_envs, 2), dtype=np.int32)
-    obs = venv.reset()
-    trajectory[0] = venv.positions
-    running = np.ones(venv.num_instances, dtype=bool)
-    episodes: list[Episode | None] = [None] * venv.num_instances
-    state = None
-    for t in range(1, limit + 1):
-        if active_filter is not None:
-            active_filter.active = running[row_instance]
-        actions, state = policy.predict(obs, state, None, deterministic)
-        obs, _, dones, infos = venv.step(actions)
-        trajectory[t] = venv.positions
-        for b in np.flatnonzero(running & dones[starts]):
-            rows = slice(int(starts[b]), int(starts[b] + counts[b]))
-            final = np.stack([infos[row]["terminal_observation"]["position"] for row in range(rows.start, rows.stop)])
-            trajectory[t, rows] = final
-            paths = trajectory[: t + 1, rows].transpose(1, 0, 2).copy()
-            episodes[int(b)] = Episode(Path(), paths, infos[rows.start]["episode_metrics"])
-            running[b] = False
-        if not running.any():
-            break
-    return episodes
+def _same(env: POMAPFEnv) -> POMAPFEnv:
+    return env
 
 
 def setting_seed(setting: Setting, seed: int | None) -> int | None:
@@ -187,7 +151,7 @@ def run_setting(
 
         torch.manual_seed(seed)
     envs = build_envs(setting, env_settings)
-    venv = AgentVecEnv([lambda env=env: env for env in envs])
+    venv = AgentVecEnv([functools.partial(_same, env) for env in envs])
     if seed is not None:
         venv.seed(seed)
     policy, active = source.bind(venv, seed)
@@ -211,7 +175,7 @@ def run_setting(
         agent_steps += int(env_metrics["steps"]) * setting.n_agents
         if keep_solutions:
             solutions.append(solution)
-    row = {
+    row: dict[str, Any] = {
         "map": setting.map_name,
         "n_agents": setting.n_agents,
         **aggregate(judged),

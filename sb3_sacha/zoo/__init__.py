@@ -1,4 +1,4 @@
-"""SACHA in rl-baselines3-zoo: ``python -m sb3_sacha.train`` / ``sb3_sacha.enjoy`` run rl_zoo3's own scripts.
+"""SACHA in rl-baselines3-zoo: ``python -m sb3_sacha.cli.train`` / ``sb3_sacha.cli.enjoy`` run rl_zoo3's own scripts.
 
 ``register_zoo()`` adds ``sacha`` and ``sacha_c`` to rl_zoo3's ``ALGOS`` and Optuna samplers;
 :class:`SACHAExperimentManager` builds AgentVecEnvs (or the curriculum env) where rl-zoo would call

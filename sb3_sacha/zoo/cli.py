@@ -1,4 +1,4 @@
-"""Run one of rl_zoo3's scripts with SACHA's defaults filled in and the zoo patches applied."""
+"""Run one of rl_zoo3's scripts with the zoo patches applied, after checking what rl-zoo would only find late."""
 
 from __future__ import annotations
 
@@ -64,19 +64,21 @@ def check_zoo_argv(argv: Sequence[str], prog: str) -> None:
 
 
 def run_zoo_script(patches: AbstractContextManager[Any], prog: str, argv: Sequence[str]) -> int:
-    """Run the rl_zoo3 script that ``patches`` yields (it parses ``sys.argv``) with ``argv``; return its exit status
-    (2 for a config error or a bad model file)."""
-    from sb3_sacha.sacha.safe_load import ModelFileError
+    """Run the rl_zoo3 script that ``patches`` yields (it parses ``sys.argv``) with ``argv``.
 
+    A bad config or model file raises (``sb3-sacha train`` / ``enjoy`` report it under their error policy, see
+    :mod:`sb3_sacha.cli.options`); run :func:`check_zoo_argv` first.
+
+    :param patches: the context manager that yields the patched script
+    :param prog: the script's ``sys.argv[0]``
+    :param argv: the script's arguments
+    :return: the script's exit status
+    """
     saved = sys.argv
     sys.argv = [prog, *argv]
     try:
-        check_zoo_argv(argv, prog)
         with patches as script:
             script()
-    except (ZooConfigError, ModelFileError) as error:
-        print(f"{prog}: error: {str(error).splitlines()[0]}", file=sys.stderr)
-        return 2
     except SystemExit as exit_:
         return exit_.code if isinstance(exit_.code, int) else int(exit_.code is not None)
     finally:

@@ -1,5 +1,5 @@
 # rl-zoo hyperparameters of SACHA(C), SACHA with its communication module (Lin & Ma, RA-L 2023),
-# for `python -m sb3_sacha.train --algo sacha_c --env ENV`.
+# for `python -m sb3_sacha.cli.train --algo sacha_c --env ENV`.
 #
 # From the paper (Section VI-A): the 9 x 9 field of view (fov_size) with K = 3 slots (num_neighbors), HuRL's
 #   lambda 0.1 and the shaping gamma 0.99 of Eq. 1 (env_kwargs; the TD discount is SACHA's gamma, 0.95), the

@@ -1,5 +1,5 @@
 # rl-zoo hyperparameters of SACHA with every option at the paper's literal form (Lin & Ma, RA-L 2023), for
-# `python -m sb3_sacha.train --algo sacha --env ENV -conf zoo_configs/sacha_paper.yml`. Python equivalent and
+# `python -m sb3_sacha.cli.train --algo sacha --env ENV -conf zoo_configs/sacha_paper.yml`. Python equivalent and
 # measured result: docs/algorithm.md, "The paper-literal configuration".
 #
 # The paper's form, where the library's defaults depart from it (docs/algorithm.md, "Departures"):

@@ -8,39 +8,44 @@ of the map. Success rate and average step per agent are judged from the recorded
 from __future__ import annotations
 
 import argparse
+import functools
 import hashlib
 import json
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from sb3_sacha.cli import OneLineParser
-from sb3_sacha.cli_types import int_list, map_name_list, positive_int
-from sb3_sacha.common.atomic import OutputError, atomic_file, check_writable, keep_in_temp
-from sb3_sacha.envs.config import DEFAULT_VERTEX_CONFLICTS, HEURISTIC_NORMS, VERTEX_CONFLICT_RULES
+from sb3_sacha.cli.options import (
+    EXIT_INTERRUPTED,
+    EXIT_OUTPUT_KEPT,
+    BadInput,
+    OneLineParser,
+    add_env_options,
+    add_policy_options,
+    int_list,
+    map_name_list,
+    positive_int,
+    run_command,
+    write_or_keep,
+)
+from sb3_sacha.common.atomic import OutputError, atomic_file, check_writable
 from sb3_sacha.envs.maps import MAPS_PATH_ENV, SCEN_PATH_ENV, find_scen_files, read_scen, search_dirs
 from sb3_sacha.evaluation.paper import PAPER_AGENTS, PAPER_MAPS, paper_max_steps
-from sb3_sacha.evaluation.policies import SHIELDS, PolicySource, execution_mode_default, resolve_policy
+from sb3_sacha.evaluation.policies import PolicySource, execution_mode_default, resolve_policy
 from sb3_sacha.evaluation.report import format_table, plot_results, require_matplotlib
 from sb3_sacha.evaluation.runner import EnvSettings, Setting, check_settings, run_settings
 from sb3_sacha.evaluation.solutions import solution_filename
 
 __all__ = ["build_parser", "main", "plan_settings", "progress_path"]
 
-EXIT_BAD_INPUT = 2
-EXIT_OUTPUT_KEPT = 1  # an output could not be written where asked; its content was kept in a temporary file
-EXIT_INTERRUPTED = 130
-
-
-class BadInput(ValueError):
-    """A user error reported as one line on stderr with exit status 2."""
+PROG = "sb3-sacha benchmark"
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = OneLineParser(prog="sb3-sacha benchmark", description=__doc__.splitlines()[0],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = OneLineParser(prog=PROG, description=__doc__.splitlines()[0],
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--policy", help="a SACHA / SACHA(C) model zip, or a baseline name (greedy, pibt)")
     parser.add_argument("--maps-dir", type=Path,
                         help=f"folder of the .map files (default: ${MAPS_PATH_ENV}, then cwd, then the shipped maps)")
@@ -54,27 +59,14 @@ def build_parser() -> argparse.ArgumentParser:
                         help="use the first K scenario files {map}-*.scen of each map, by trailing number (default: 25)")
     parser.add_argument("--scen-label", metavar="LABEL",
                         help="only scenario files {map}-LABEL-{k}.scen (e.g. dev, random, even); default: all")
-    parser.add_argument("--max-steps", type=positive_int, help="step limit (default: the paper's, 256; 512 on warehouse)")
-    parser.add_argument("--shield", choices=SHIELDS, help="make the policy's actions collision-free with PIBT")
     parser.add_argument("--save-paths", type=Path, metavar="DIR", help="write one solution JSON per episode into DIR")
     parser.add_argument("--out", type=Path, metavar="FILE.json", help="write the results and the configuration")
     parser.add_argument("--markdown", type=Path, metavar="FILE.md", help="write the results table as markdown")
     parser.add_argument("--figure", type=Path, metavar="FILE.png", help="success-rate figure like the paper's Fig. 2")
     parser.add_argument("--workers", type=positive_int, default=1, help="processes, settings split among them (default: 1)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of stochastic policies and tie breaks; each setting derives "
-                        "its own from it and from its map and agents (default: 0)")
-    mode = parser.add_mutually_exclusive_group()
-    mode.add_argument("--deterministic", dest="deterministic", action="store_true", default=None,
-                      help="a model takes its most probable actions (the argmax)")
-    mode.add_argument("--stochastic", dest="deterministic", action="store_false",
-                      help="a model samples its actions, seeded by --seed (the default for models; docs/evaluation.md)")
-    parser.add_argument("--fov-size", type=positive_int, default=9, help="field of view L, must match the model (default: 9)")
-    parser.add_argument("--num-neighbors", type=positive_int, default=3,
-                        help="observation slots K, must match the model (default: 3)")
-    parser.add_argument("--heuristic-norm", choices=HEURISTIC_NORMS, default="relative",
-                        help="heuristic channel normalisation of the model's training (default: relative)")
-    parser.add_argument("--vertex-conflicts", choices=VERTEX_CONFLICT_RULES, default=DEFAULT_VERTEX_CONFLICTS,
-                        help="who enters a cell several agents move into (docs/environment.md; default: %(default)s)")
+    add_policy_options(parser, "seed of stochastic policies and tie breaks; each setting derives its own from it and "
+                       "from its map and agents (default: 0)")
+    add_env_options(parser)
     parser.add_argument("--from-json", type=Path, nargs="+", metavar="FILE",
                         help="run nothing: report the results of earlier --out files (table, --markdown, --figure)")
     parser.add_argument("--resume", action="store_true",
@@ -219,8 +211,7 @@ class _Progress:
                 handle.write(json.dumps(record, separators=(",", ":")) + "\n")
         except OSError as error:
             self.failed = f"cannot write {self.path}: {error.strerror or error}"
-            print(f"sb3-sacha benchmark: warning: {self.failed}; finished settings are kept in memory only",
-                  file=sys.stderr)
+            print(f"{PROG}: warning: {self.failed}; finished settings are kept in memory only", file=sys.stderr)
 
     def __call__(self, row: dict[str, Any]) -> None:
         solutions = row.pop("solutions", [])
@@ -231,7 +222,7 @@ class _Progress:
                     with atomic_file(self.save_paths / name) as temporary:
                         temporary.write_text(json.dumps(solution, separators=(",", ":")) + "\n")
                 except OutputError as error:
-                    print(f"sb3-sacha benchmark: warning: --save-paths: {error}", file=sys.stderr)
+                    print(f"{PROG}: warning: --save-paths: {error}", file=sys.stderr)
         self.rows[row["map"], row["n_agents"]] = row
         self._write({"row": row})
         if not self.quiet:
@@ -250,7 +241,7 @@ def _resume(args: argparse.Namespace, identity: dict[str, Any],
     path = progress_path(args.out)
     if not path.is_file():
         if args.resume and not args.quiet:
-            print(f"sb3-sacha benchmark: nothing to resume ({path} not found); running every setting", file=sys.stderr)
+            print(f"{PROG}: nothing to resume ({path} not found); running every setting", file=sys.stderr)
         return {}
     stored, rows = _read_progress(path)
     if not args.resume:
@@ -271,30 +262,26 @@ def _resume(args: argparse.Namespace, identity: dict[str, Any],
 
 
 # ------------------------------------------------------------------ final outputs (each kept elsewhere if it fails)
-def _write_or_keep(option: str, path: Path, write: Any) -> bool:
-    """``write(target)`` through a temporary file renamed to ``path``; on failure into a temporary file whose path is
-    printed in one line. True when ``path`` was written."""
-    try:
-        with atomic_file(path) as temporary:
+def _atomic(write: Callable[[Path], object]) -> Callable[[Path], None]:
+    """``write`` through a temporary file next to the target, renamed to it at the end."""
+    def write_atomically(target: Path) -> None:
+        with atomic_file(target) as temporary:
             write(temporary)
-        return True
-    except OSError as error:
-        kept = keep_in_temp(write, path, prefix="sb3-sacha-benchmark-")
-        print(f"sb3-sacha benchmark: error: {option}: {error}; kept in {kept}", file=sys.stderr)
-        return False
+
+    return write_atomically
 
 
 def _report(args: argparse.Namespace, results: dict[str, list[dict[str, Any]]]) -> bool:
     """Print the table and write --markdown / --figure; False when one of them had to be kept elsewhere."""
     print(format_table(results), end="")
-    written = True
+    kept = []
     if args.markdown is not None:
         text = format_table(results, markdown=True)
-        written &= _write_or_keep("--markdown", args.markdown, lambda target: target.write_text(text))
+        kept.append(write_or_keep(PROG, "--markdown", args.markdown, _atomic(lambda target: target.write_text(text))))
     if args.figure is not None:
         figure = args.figure if args.figure.suffix else args.figure.with_suffix(".png")
-        written &= _write_or_keep("--figure", figure, lambda target: plot_results(results, target))
-    return written
+        kept.append(write_or_keep(PROG, "--figure", figure, _atomic(lambda target: plot_results(results, target))))
+    return not any(kept)
 
 
 def _load_results(paths: Sequence[Path]) -> dict[str, list[dict[str, Any]]]:
@@ -311,7 +298,7 @@ def _load_results(paths: Sequence[Path]) -> dict[str, list[dict[str, Any]]]:
     return results
 
 
-def _report_only(args: argparse.Namespace) -> int:
+def _prepare_report(args: argparse.Namespace) -> Callable[[], int]:
     """``--from-json``: the table of earlier runs, --markdown and --figure; nothing runs."""
     if args.out or args.save_paths or args.resume:
         raise BadInput("--from-json only reports: --out, --save-paths and --resume need a run")
@@ -321,15 +308,17 @@ def _report_only(args: argparse.Namespace) -> int:
     if args.figure is not None:
         require_matplotlib()
     results = _load_results(args.from_json)
-    return 0 if _report(args, results) else EXIT_OUTPUT_KEPT
+    return lambda: 0 if _report(args, results) else EXIT_OUTPUT_KEPT
 
 
-def _run(args: argparse.Namespace) -> int:
+def _prepare(argv: Sequence[str] | None) -> Callable[[], int]:
+    """Everything checked before the first episode: outputs, files, instances, the model against the environment, an
+    earlier run's progress; the run (or with --from-json the report) to do."""
+    args = build_parser().parse_args(argv)
     if args.from_json:
-        return _report_only(args)
+        return _prepare_report(args)
     if not args.policy:
         raise BadInput("--policy is required (a model zip or a baseline name)")
-    # everything is checked before the first episode: outputs, files, instances, the model against the environment
     _check_outputs(args)
     if args.figure is not None:
         require_matplotlib()
@@ -341,24 +330,30 @@ def _run(args: argparse.Namespace) -> int:
         args.deterministic = execution_mode_default(source)
     identity = _run_identity(args, source)
     kept = _resume(args, identity, settings)
+    return functools.partial(_run, args, settings, source, env_settings, identity, kept)
+
+
+def _run(args: argparse.Namespace, settings: list[Setting], source: PolicySource, env_settings: EnvSettings,
+         identity: dict[str, Any], kept: dict[tuple[str, int], dict[str, Any]]) -> int:
+    """Run the settings not finished yet, then write and print the results; the exit status."""
     todo = [setting for setting in settings if (setting.map_name, setting.n_agents) not in kept]
     if kept and not args.quiet:
-        print(f"sb3-sacha benchmark: resuming: {len(kept)} finished setting(s) kept, {len(todo)} to run", file=sys.stderr)
-    progress_file = progress_path(args.out) if args.out is not None else None
-    progress = _Progress(progress_file, identity, args.save_paths, args.quiet, kept)
+        print(f"{PROG}: resuming: {len(kept)} finished setting(s) kept, {len(todo)} to run", file=sys.stderr)
+    progress = _Progress(progress_path(args.out) if args.out is not None else None, identity, args.save_paths,
+                         args.quiet, kept)
     began = time.perf_counter()
     try:
         run_settings(todo, source, env_settings, args.seed, args.deterministic, args.save_paths is not None,
                      args.workers, progress)
     except KeyboardInterrupt:
-        where = f"kept in {progress_file}; run the same command with --resume" if progress_file else "lost (no --out)"
-        print(f"sb3-sacha benchmark: interrupted: {len(progress.rows)} finished setting(s) {where}", file=sys.stderr)
+        where = f"kept in {progress.path}; run the same command with --resume" if progress.path else "lost (no --out)"
+        print(f"{PROG}: interrupted: {len(progress.rows)} finished setting(s) {where}", file=sys.stderr)
         return EXIT_INTERRUPTED
     except (ValueError, OSError) as error:
-        if progress_file is not None and progress.rows:
+        if progress.path is not None and progress.rows:
             raise BadInput(f"{str(error).splitlines()[0]} ({len(progress.rows)} finished setting(s) kept in "
-                           f"{progress_file}; fix it and run again with --resume)") from None
-        raise
+                           f"{progress.path}; fix it and run again with --resume)") from None
+        raise BadInput(str(error)) from None
     rows = [progress.rows[setting.map_name, setting.n_agents] for setting in settings]
     config = {
         "policy": args.policy, "label": source.label, "kind": source.kind, "shield": args.shield,
@@ -375,9 +370,9 @@ def _run(args: argparse.Namespace) -> int:
     written = True
     if args.out is not None:
         document = {"results": rows, "config": config}
-        written = _write_or_keep("--out", args.out, lambda target: _write_results(target, document))
-        if written and progress_file is not None and progress.failed is None:
-            progress_file.unlink(missing_ok=True)
+        written = write_or_keep(PROG, "--out", args.out, _atomic(lambda target: _write_results(target, document))) is None
+        if written and progress.path is not None and progress.failed is None:
+            progress.path.unlink(missing_ok=True)
     written &= _report(args, {source.label: rows})
     bad = sum(row["violations"] + row["judge_mismatches"] for row in rows)
     if bad:
@@ -398,14 +393,13 @@ def _version() -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the benchmark; 0 on success, 2 (with one line on stderr) on bad input."""
-    args = build_parser().parse_args(argv)
-    try:
-        return _run(args)
-    except (BadInput, ValueError, OSError, ImportError) as error:
-        message = str(error).splitlines()[0] if str(error) else type(error).__name__
-        print(f"sb3-sacha benchmark: error: {message}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+    """Run the benchmark.
+
+    :param argv: the options (default: ``sys.argv[1:]``)
+    :return: 0, 1 when an output had to be kept in a temporary file, 2 (one line on stderr) on bad input, 130 when
+        interrupted
+    """
+    return run_command(PROG, lambda: _prepare(argv))
 
 
 if __name__ == "__main__":

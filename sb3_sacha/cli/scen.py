@@ -10,43 +10,19 @@ start's component; the last column is the single-agent shortest-path length (sb3
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import NoReturn
 
+from sb3_sacha.cli.options import BadInput, OneLineParser, non_negative_int, positive_int, run_command
 from sb3_sacha.common.atomic import atomic_dir
 from sb3_sacha.envs.maps import MAPS_PATH_ENV, ScenarioFile, _map_stem
 from sb3_sacha.envs.scenarios import DEFAULT_LABEL, check_label, format_scen, generate_scenarios, scen_filename
 
 __all__ = ["build_parser", "main"]
 
-EXIT_BAD_INPUT = 2
 PROG = "sb3-sacha scen"
-
-
-class BadInput(ValueError):
-    """A user error reported as one line on stderr with exit status 2."""
-
-
-class _Parser(argparse.ArgumentParser):
-    """argparse that raises BadInput (one line, no usage block) instead of exiting."""
-
-    def error(self, message: str) -> NoReturn:
-        raise BadInput(message)
-
-
-def _whole(minimum: int):
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, got {text!r}") from None
-        if value < minimum:
-            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, got {text!r}")
-        return value
-
-    return parse
 
 
 def _label(text: str) -> str:
@@ -64,13 +40,13 @@ def _maps(text: str) -> list[str]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog=PROG, description=__doc__.splitlines()[0], formatter_class=argparse.RawDescriptionHelpFormatter,
-                     epilog="\n".join(__doc__.splitlines()[1:]))
+    parser = OneLineParser(prog=PROG, description=__doc__.splitlines()[0],
+                           formatter_class=argparse.RawDescriptionHelpFormatter, epilog="\n".join(__doc__.splitlines()[1:]))
     parser.add_argument("--map", type=_maps, required=True, metavar="NAME[,NAME...]",
                         help=f"map names (looked up in ${MAPS_PATH_ENV}, the cwd, the shipped maps) or .map paths")
-    parser.add_argument("--agents", type=_whole(1), required=True, help="agents per file")
-    parser.add_argument("--files", type=_whole(1), default=25, help="files per map (default: 25)")
-    parser.add_argument("--seed", type=_whole(0), default=0, help="non-negative integer seed (default: 0)")
+    parser.add_argument("--agents", type=positive_int, required=True, help="agents per file")
+    parser.add_argument("--files", type=positive_int, default=25, help="files per map (default: 25)")
+    parser.add_argument("--seed", type=non_negative_int, default=0, help="non-negative integer seed (default: 0)")
     parser.add_argument("--label", type=_label, default=DEFAULT_LABEL,
                         help=f"file names {{map}}-LABEL-{{k}}.scen (default: {DEFAULT_LABEL})")
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="folder to write (created if missing)")
@@ -95,7 +71,10 @@ def _generate(args: argparse.Namespace) -> dict[str, list[ScenarioFile]]:
     return generated
 
 
-def _run(args: argparse.Namespace) -> int:
+def _prepare(argv: Sequence[str] | None) -> Callable[[], int]:
+    """The arguments checked and every file generated in memory, refused where it would replace one without --force;
+    the writing to do."""
+    args = build_parser().parse_args(argv)
     out: Path = args.out
     if out.exists() and not out.is_dir():
         raise BadInput(f"--out {out} exists and is not a folder")
@@ -105,24 +84,27 @@ def _run(args: argparse.Namespace) -> int:
     if clashes and not args.force:
         raise BadInput(f"--out {out} already holds {clashes[0].name} ({len(clashes)} file(s) of this run); "
                        "pass --force to replace them")
-    with atomic_dir(out) as staging:
+    return functools.partial(_write, args, generated, names)
+
+
+def _write(args: argparse.Namespace, generated: dict[str, list[ScenarioFile]], names: dict[str, list[str]]) -> int:
+    """Write every file into ``--out`` at once (all or none); the exit status."""
+    with atomic_dir(args.out) as staging:
         for stem, scenarios in generated.items():
             for name, scen in zip(names[stem], scenarios):
                 (staging / name).write_text(format_scen(scen))
     for stem in generated:
-        print(f"wrote {args.files} file(s) {stem}-{args.label}-{{1..{args.files}}}.scen of {args.agents} agents to {out}")
+        print(f"wrote {args.files} file(s) {stem}-{args.label}-{{1..{args.files}}}.scen of {args.agents} agents to {args.out}")
     return 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Generate the scenario files; 0 on success, 2 (with one line on stderr) on bad input."""
-    try:
-        args = build_parser().parse_args(argv)
-        return _run(args)
-    except (BadInput, OSError) as error:
-        message = str(error).splitlines()[0] if str(error) else type(error).__name__
-        print(f"{PROG}: error: {message}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+    """Generate the scenario files.
+
+    :param argv: the options (default: ``sys.argv[1:]``)
+    :return: 0, or 2 (one line on stderr) on bad input or a folder that cannot be written
+    """
+    return run_command(PROG, lambda: _prepare(argv))
 
 
 if __name__ == "__main__":
