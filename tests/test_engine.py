@@ -162,7 +162,7 @@ def random_batches(draw: st.DrawFn) -> tuple[GridBatch, np.random.Generator]:
 @given(random_batches())
 def test_random_play_keeps_every_step_a_valid_mapf_step(case: tuple[GridBatch, np.random.Generator]) -> None:
     world, rng = case
-    inst_of = world.agent_instance
+    inst_of = world.layout.row_instance
     for _ in range(15):
         before = world.positions()
         world.step(rng.integers(0, 5, world.num_agents))
@@ -216,7 +216,7 @@ def reference_lowest_index_step(grid: np.ndarray, positions: np.ndarray, actions
 def test_lowest_index_resolution_equals_an_agent_by_agent_reference(case: tuple[GridBatch, np.random.Generator]) -> None:
     world, rng = case
     world.vertex_conflicts = "lowest_index"
-    inst_of = world.agent_instance
+    inst_of = world.layout.row_instance
     for _ in range(10):
         before, actions = world.positions(), rng.integers(0, 5, world.num_agents)
         world.step(actions)
@@ -252,7 +252,7 @@ def test_replacing_an_instance_by_a_larger_one_keeps_the_other_instances_state()
     larger = make_instance(np.zeros((5, 6), dtype=bool), starts, goals)
     world.replace_instances([1], [larger])
     np.testing.assert_array_equal(world.positions(), [[0, 1], [2, 1], [4, 5], [0, 0], [2, 3]])
-    assert world.agent_counts.tolist() == [2, 3]
+    assert world.layout.counts.tolist() == [2, 3]
     # occupancy follows the kept agents: 0 and 1 both move into (1, 1), and only agent 0 gets in
     assert step(world, [DOWN, UP, STAY, STAY, STAY]) == ([(1, 1), (2, 1), (4, 5), (0, 0), (2, 3)],
                                                         [False, True, False, False, False])

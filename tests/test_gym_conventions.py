@@ -9,8 +9,8 @@ import pytest
 from gymnasium.wrappers import TimeLimit
 
 import sb3_sacha  # noqa: F401 - registers the ids
-from sb3_sacha import SACHA, AgentVecEnv, AgentVectorEnv
-from sb3_sacha.envs import POMAPFEnv, load_scen
+from sb3_sacha import SACHA, AgentVecEnv
+from sb3_sacha.envs import AgentGymVectorEnv, POMAPFEnv, load_scen
 from sb3_sacha.envs.config import STAY
 
 SMALL = {"features_extractor_kwargs": {"features_dim": 32, "channels": 8, "num_heads": 2}}
@@ -83,7 +83,7 @@ def test_gym_make_with_the_env_checker_is_accepted() -> None:
 
 
 def test_agent_vector_env_takes_gym_make() -> None:
-    env = AgentVectorEnv([lambda: gym.make("POMAPF-v0", num_agents=4, map_size=8, density=0.15, max_episode_steps=5)])
+    env = AgentGymVectorEnv([lambda: gym.make("POMAPF-v0", num_agents=4, map_size=8, density=0.15, max_episode_steps=5)])
     assert env.num_envs == 4 and env.vec_env.envs[0].max_episode_steps == 5
 
 

@@ -1,4 +1,4 @@
-"""AgentVecEnv (SB3 VecEnv, one row per agent) and AgentVectorEnv (its gymnasium face): layout, equivalence with
+"""AgentVecEnv (SB3 VecEnv, one row per agent) and AgentGymVectorEnv (its gymnasium face): layout, equivalence with
 stand-alone POMAPFEnv copies, auto-reset and episode infos, SB3 and gymnasium compatibility, seeding, attributes,
 rendering and bad input."""
 
@@ -23,7 +23,7 @@ from stable_baselines3.common.vec_env import VecMonitor
 
 from sb3_sacha.envs import AgentVecEnv, POMAPFEnv, make_random_pomapf, random_grid, sample_instance
 from sb3_sacha.envs.config import LEFT, N_ACTIONS, RIGHT, STAY, UP
-from sb3_sacha.envs.gym_vector import AgentVectorEnv
+from sb3_sacha.envs.gym_vector import AgentGymVectorEnv
 
 EnvFn = Callable[[], gym.Env]
 Obs = dict[str, np.ndarray]
@@ -431,6 +431,66 @@ def test_render_rgb_array_with_maps_of_different_sizes() -> None:
     assert isinstance(image, np.ndarray) and image.ndim == 3
 
 
+# ---------------------------------------------------------------------------------------------------------- instance views
+def assert_views_match(venv: AgentVecEnv) -> None:
+    """Every instance view of ``venv`` reads what its environment holds: rows, map, goals, distances, cells, step."""
+    views = venv.instance_views()
+    assert [view.index for view in views] == list(range(venv.num_instances))
+    assert [view.rows for view in views] == venv.layout.slices()
+    for view, env in zip(views, venv.envs):
+        own = env.instance_views()
+        assert len(own) == 1 and own[0].rows == env.layout.slice(0) and own[0].step == view.step
+        assert view.instance is env.instance and own[0].instance is env.instance
+        np.testing.assert_array_equal(view.positions, venv.positions[view.rows])
+        np.testing.assert_array_equal(view.positions, env.positions)
+        np.testing.assert_array_equal(view.grid, env.instance.grid)
+        np.testing.assert_array_equal(view.goals, env.instance.goals)
+        np.testing.assert_array_equal(view.distances, env.instance.distances)
+        np.testing.assert_array_equal(view.on_goal, venv.on_goal[view.rows])
+        assert view.num_agents == view.rows.stop - view.rows.start
+
+
+def test_instance_views_follow_the_state_through_steps_and_auto_resets() -> None:
+    venv = AgentVecEnv(autoreset_fns())
+    venv.seed(SEED)
+    venv.reset()
+    assert [view.step for view in venv.instance_views()] == [0, 0, 0]
+    assert_views_match(venv)
+    for t in range(4):
+        venv.step(autoreset_actions(venv.num_envs, t))
+        assert_views_match(venv)
+    assert [view.step for view in venv.instance_views()] == [2, 1, 4]  # the quick instance and rows 2-4 restarted
+
+
+def test_a_stand_alone_env_views_its_own_instance() -> None:
+    env = POMAPFEnv(QUICK_GRID, QUICK_STARTS, QUICK_GOALS, fov_size=FOV)
+    with pytest.raises(RuntimeError, match="reset"):
+        env.instance_views()
+    _, info = env.reset()
+    env.step(np.array(QUICK_SCRIPT[0]))
+    (view,) = env.instance_views()
+    assert view.index == 0 and view.rows == slice(0, 2) and view.step == 1 and not env.attached
+    np.testing.assert_array_equal(view.positions, env.positions)
+    np.testing.assert_array_equal(view.goals, QUICK_GOALS)
+
+
+def test_sample_episode_seeds_like_reset() -> None:
+    env = make_random_pomapf(3, (6, 6), fov_size=FOV)
+    first = env.sample_episode(seed=SEED)
+    again = env.sample_episode(seed=SEED)
+    np.testing.assert_array_equal(first.grid, again.grid)
+    np.testing.assert_array_equal(first.starts, again.starts)
+    env.reset(seed=SEED)
+    np.testing.assert_array_equal(env.instance.starts, first.starts)
+
+
+def test_an_environment_that_changes_its_number_of_agents_is_refused() -> None:
+    venv = AgentVecEnv([sampled(2, (5, 5))])
+    venv.envs[0].num_agents = 3
+    with pytest.raises(RuntimeError, match="agent counts changed"):
+        venv.reset()
+
+
 # ---------------------------------------------------------------------------------------------------------- bad input
 def test_wrong_action_shape_raises_and_leaves_the_state_alone(layout_venv: AgentVecEnv) -> None:
     venv = layout_venv
@@ -480,9 +540,9 @@ def test_empty_env_list_raises() -> None:
         AgentVecEnv([])
 
 
-# ---------------------------------------------------------------------------------------------------------- AgentVectorEnv
+# ---------------------------------------------------------------------------------------------------------- AgentGymVectorEnv
 def test_vector_env_spaces_metadata_and_api_types() -> None:
-    env = AgentVectorEnv(layout_fns())
+    env = AgentGymVectorEnv(layout_fns())
     n = env.num_envs
     assert n == 8 and env.single_observation_space == env.vec_env.observation_space
     assert env.single_action_space == spaces.Discrete(N_ACTIONS)
@@ -523,7 +583,7 @@ def assert_same_step_layout(infos: dict[str, Any], done: np.ndarray, space: spac
 
 
 def test_vector_env_same_step_autoreset() -> None:
-    env = AgentVectorEnv(autoreset_fns())
+    env = AgentGymVectorEnv(autoreset_fns())
     n = env.num_envs
     env.reset(seed=SEED)
     steps = [env.step(autoreset_actions(n, t)) for t in range(3)]
@@ -543,7 +603,7 @@ def test_vector_env_same_step_autoreset() -> None:
 
 
 def test_vector_env_works_with_gymnasium_vector_wrappers() -> None:
-    env = RecordEpisodeStatistics(AgentVectorEnv([sampled(2, (5, 5), max_steps=3), sampled(3, (6, 6), max_steps=4)]))
+    env = RecordEpisodeStatistics(AgentGymVectorEnv([sampled(2, (5, 5), max_steps=3), sampled(3, (6, 6), max_steps=4)]))
     env.reset(seed=SEED)
     env.action_space.seed(0)
     finished = 0
@@ -556,7 +616,7 @@ def test_vector_env_works_with_gymnasium_vector_wrappers() -> None:
             np.testing.assert_array_equal(infos["episode"]["l"][done], mine["l"][done])
             finished += int(done.sum())
     assert finished == env.episode_count > 0
-    listed = DictInfoToList(AgentVectorEnv([quick()]))
+    listed = DictInfoToList(AgentGymVectorEnv([quick()]))
     listed.reset()
     listed.step(np.array(QUICK_SCRIPT[0]))
     rows = listed.step(np.array(QUICK_SCRIPT[1]))[4]
@@ -564,8 +624,15 @@ def test_vector_env_works_with_gymnasium_vector_wrappers() -> None:
     assert [row["final_info"]["completion_time"] for row in rows] == [2, 1]
 
 
+def test_the_former_name_of_the_gymnasium_vector_env_still_imports() -> None:
+    import sb3_sacha
+    from sb3_sacha.envs import AgentVectorEnv
+
+    assert AgentVectorEnv is AgentGymVectorEnv and sb3_sacha.AgentVectorEnv is AgentGymVectorEnv
+
+
 def test_vector_env_seeding_matches_agent_vec_env() -> None:
-    env = AgentVectorEnv(layout_fns())
+    env = AgentGymVectorEnv(layout_fns())
     first, _ = env.reset(seed=SEED)
     assert data_equivalence(first, env.reset(seed=SEED)[0], exact=True)
     assert not data_equivalence(first, env.reset(seed=SEED + 1)[0], exact=True)
@@ -581,7 +648,7 @@ def test_vector_env_seeding_matches_agent_vec_env() -> None:
 
 
 def test_vector_env_reset_options_fix_the_instance() -> None:
-    env = AgentVectorEnv([quick(), sampled(2, (5, 5))])
+    env = AgentGymVectorEnv([quick(), sampled(2, (5, 5))])
     goals = np.array([[1, 1], [0, 2]])
     obs, _ = env.reset(options={"grid": QUICK_GRID, "starts": QUICK_GOALS, "goals": goals})
     np.testing.assert_array_equal(obs["position"], np.concatenate([QUICK_GOALS, QUICK_GOALS]))
@@ -589,7 +656,7 @@ def test_vector_env_reset_options_fix_the_instance() -> None:
 
 def test_vector_env_render_attributes_and_from_vec_env() -> None:
     venv = AgentVecEnv(layout_fns(render_mode="ansi"))
-    env = AgentVectorEnv.from_vec_env(venv)
+    env = AgentGymVectorEnv.from_vec_env(venv)
     assert env.vec_env is venv and env.num_envs == venv.num_envs and env.render_mode == "ansi"
     env.reset(seed=SEED)
     assert env.render() == tuple(venv.render("ansi").split("\n\n"))
@@ -599,4 +666,4 @@ def test_vector_env_render_attributes_and_from_vec_env() -> None:
     with pytest.raises(ValueError, match="share environment 1"):
         env.set_attr("tag", ["a", "a", "b", "x", "b", "b", "b", "c"])
     with pytest.raises(TypeError, match="AgentVecEnv"):
-        AgentVectorEnv.from_vec_env(env)  # type: ignore[arg-type]
+        AgentGymVectorEnv.from_vec_env(env)  # type: ignore[arg-type]

@@ -1,17 +1,20 @@
-"""Binding a privileged scripted policy to the environment it acts in: the live state of each instance."""
+"""Binding a privileged scripted policy to the environment it acts in: the live state of each instance.
+
+The state is read through the environments' public :meth:`~sb3_sacha.envs.AgentVecEnv.instance_views`
+(:class:`~sb3_sacha.envs.view.InstanceView`: rows, map, goals, distance maps, positions, step).
+"""
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_sacha.envs.engine import Instance
 from sb3_sacha.envs.pomapf import POMAPFEnv
 from sb3_sacha.envs.vec_env import AgentVecEnv
+from sb3_sacha.envs.view import InstanceView
 
 __all__ = ["BoundPolicy", "InstanceView", "ScriptedPolicy", "instance_views", "unwrap_env"]
 
@@ -27,32 +30,9 @@ def unwrap_env(env: Any, owner: str) -> POMAPFEnv | AgentVecEnv:
     return env
 
 
-@dataclass(frozen=True)
-class InstanceView:
-    """The live state of one instance: its rows (contiguous), instance, agents' cells and the episode's step."""
-
-    index: int
-    rows: slice
-    instance: Instance
-    positions: np.ndarray
-    step: int
-
-    @property
-    def on_goal(self) -> np.ndarray:
-        return (self.positions == self.instance.goals).all(axis=1)
-
-
-def instance_views(env: POMAPFEnv | AgentVecEnv) -> Iterator[InstanceView]:
+def instance_views(env: POMAPFEnv | AgentVecEnv) -> list[InstanceView]:
     """One view per instance: a single one for a POMAPFEnv (rows = its agents), one per sub-environment otherwise."""
-    if isinstance(env, POMAPFEnv):
-        inst = env.instance
-        yield InstanceView(0, slice(0, inst.num_agents), inst, env.positions, int(env._batch.steps[env._slot]))
-        return
-    batch = env._batch
-    positions = batch.world.positions()
-    for b, (inst, start) in enumerate(zip(batch.world.instances, batch.world.row_starts)):
-        rows = slice(int(start), int(start) + inst.num_agents)
-        yield InstanceView(b, rows, inst, positions[rows], int(batch.steps[b]))
+    return env.instance_views()
 
 
 class BoundPolicy:
@@ -75,7 +55,7 @@ class BoundPolicy:
     def each_instance(self, plan: Callable[[InstanceView], np.ndarray],
                       views: Sequence[InstanceView] | None = None) -> np.ndarray:
         """(rows,) int64: ``plan(view)`` written into the rows of each instance (``views`` defaults to all of them)."""
-        views = list(instance_views(self.env)) if views is None else views
+        views = self.env.instance_views() if views is None else views
         out = np.empty(views[-1].rows.stop, dtype=np.int64)
         for view in views:
             out[view.rows] = plan(view)

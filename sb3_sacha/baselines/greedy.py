@@ -92,5 +92,5 @@ class GreedyPolicy(ScriptedPolicy):
 
     def instance_actions(self, view: InstanceView, deterministic: bool, episode_start: np.ndarray | None) -> np.ndarray:
         """Greedy actions of one instance; ties by action order, or at random when not ``deterministic``."""
-        return greedy_actions(view.instance.grid, view.instance.distances, view.positions,
+        return greedy_actions(view.grid, view.distances, view.positions,
                               rng=None if deterministic else self.rng)

@@ -220,7 +220,7 @@ class _Track:
 class PIBTPriorities:
     """PIBT's dynamic priorities of every instance of an environment, following its episodes.
 
-    Called once per step with an :class:`~sb3_sacha.baselines.binding.InstanceView`, it returns the priorities
+    Called once per step with an :class:`~sb3_sacha.envs.view.InstanceView`, it returns the priorities
     of that step. A new episode starts the fractional parts afresh (:func:`initial_priorities`, ties drawn from
     ``rng``). That is the case when the instance changes, when the episode's step counter goes back, or when
     ``episode_start`` is set for one of the instance's rows. A later step applies :func:`update_priorities`,
@@ -297,4 +297,4 @@ class PIBTPolicy(ScriptedPolicy, PrioritisedPolicy):
     def instance_actions(self, view: InstanceView, deterministic: bool, episode_start: np.ndarray | None) -> np.ndarray:
         """PIBT's actions of one instance."""
         priorities, rng = self.planning_inputs(view, deterministic, episode_start)
-        return pibt_actions(view.instance.grid, view.instance.distances, view.positions, priorities, rng=rng)
+        return pibt_actions(view.grid, view.distances, view.positions, priorities, rng=rng)

@@ -31,7 +31,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from sb3_sacha.baselines.binding import InstanceView, instance_views
+from sb3_sacha.baselines.binding import InstanceView
 from sb3_sacha.baselines.pibt import PrioritisedPolicy, pibt_actions, usable_actions
 from sb3_sacha.envs.config import N_ACTIONS
 
@@ -180,12 +180,12 @@ class ShieldedPolicy(PrioritisedPolicy):
     ) -> tuple[np.ndarray, Any]:
         """Collision-free actions, one per row, and the model's next ``state``."""
         probs, next_state = self.action_probabilities(observation, state, episode_start, deterministic)
-        views = list(instance_views(self.env))
+        views = self.env.instance_views()
         probs = _check_probs(probs, views[-1].rows.stop)
 
         def plan(view: InstanceView) -> np.ndarray:
             priorities, rng = self.planning_inputs(view, deterministic, episode_start)
-            return shield_actions(view.instance.grid, view.instance.distances, view.positions, probs[view.rows],
+            return shield_actions(view.grid, view.distances, view.positions, probs[view.rows],
                                   priorities, rng=rng, sample=not deterministic)
 
         return self.each_instance(plan, views), next_state

@@ -27,17 +27,17 @@ _CHECKPOINT = re.compile(r"(?P<prefix>.+)_(?P<steps>\d+)_steps\.zip")
 def finished_episodes(infos: Sequence[dict[str, Any]]) -> list[tuple[int, dict[str, Any]]]:
     """``(first row, episode_metrics)`` of every instance whose episode ended in this step of an AgentVecEnv.
 
-    The rows of an instance are contiguous and all carry the instance's ``episode_metrics``, so each finished
-    instance is reported once.
+    Every row of a finished instance carries its ``episode_metrics``, its ``instance`` and the VecEnv's
+    ``row_layout`` (:class:`~sb3_sacha.envs.layout.RowLayout`), so each instance is reported once, at its first
+    row. A row without a ``row_layout`` (another VecEnv's) is an episode of its own.
+
+    :param infos: the step's infos, one per row.
     """
-    found, row = [], 0
-    while row < len(infos):
-        metrics = infos[row].get("episode_metrics")
-        if metrics is None:
-            row += 1
-            continue
-        found.append((row, metrics))
-        row += max(int(metrics["num_agents"]), 1)
+    found = []
+    for row, info in enumerate(infos):
+        metrics, layout = info.get("episode_metrics"), info.get("row_layout")
+        if metrics is not None and (layout is None or layout.starts[info["instance"]] == row):
+            found.append((row, metrics))
     return found
 
 

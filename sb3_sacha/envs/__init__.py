@@ -1,12 +1,17 @@
-"""Partially observable MAPF environments: maps, instances, the multi-agent env and the agent-row VecEnvs."""
+"""Partially observable MAPF environments: maps, instances, the multi-agent env and the agent-row vector envs.
+
+``AgentVecEnv`` is the SB3 ``VecEnv`` and ``AgentGymVectorEnv`` the gymnasium ``VectorEnv`` over the same agent rows
+(``RowLayout``); ``InstanceView`` is the live state of one instance that privileged readers (baselines) use.
+"""
 
 from sb3_sacha.envs.config import ACTION_NAMES, N_ACTIONS, RewardConfig
 from sb3_sacha.envs.curriculum_vec_env import CurriculumVecEnv
 from sb3_sacha.envs.engine import GridBatch, Instance, make_instance
 from sb3_sacha.envs.episodes import EpisodeRules
-from sb3_sacha.envs.gym_vector import AgentVectorEnv
+from sb3_sacha.envs.gym_vector import AgentGymVectorEnv, AgentVectorEnv
 from sb3_sacha.envs.heuristics import shortest_path_distances
 from sb3_sacha.envs.instances import connected_components, sample_instance, validate_instance
+from sb3_sacha.envs.layout import RowLayout
 from sb3_sacha.envs.maps import load_map, load_scen, random_grid, read_scen, sample_density, save_map
 from sb3_sacha.envs.pomapf import POMAPFEnv
 from sb3_sacha.envs.registration import (
@@ -23,9 +28,11 @@ from sb3_sacha.envs.registration import (
 from sb3_sacha.envs.samplers import RandomGridSampler
 from sb3_sacha.envs.scenarios import generate_scenarios, save_scen
 from sb3_sacha.envs.vec_env import AgentVecEnv
+from sb3_sacha.envs.view import InstanceView
 
 __all__ = [
     "ACTION_NAMES",
+    "AgentGymVectorEnv",
     "AgentVecEnv",
     "AgentVectorEnv",
     "CURRICULUM_ENV_ID",
@@ -33,12 +40,14 @@ __all__ = [
     "EpisodeRules",
     "GridBatch",
     "Instance",
+    "InstanceView",
     "MOVINGAI_ENV_ID",
     "N_ACTIONS",
     "POMAPFEnv",
     "RANDOM_ENV_ID",
     "RandomGridSampler",
     "RewardConfig",
+    "RowLayout",
     "connected_components",
     "generate_scenarios",
     "load_map",

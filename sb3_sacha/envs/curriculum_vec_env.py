@@ -18,6 +18,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepR
 
 from sb3_sacha.common.curriculum import Task, TaskLike, check_pool, draw_layout
 from sb3_sacha.common.validation import check_positive_int
+from sb3_sacha.envs.layout import RowLayout
 from sb3_sacha.envs.pomapf import POMAPFEnv
 from sb3_sacha.envs.registration import make_random_pomapf
 from sb3_sacha.envs.vec_env import AgentVecEnv, row_observation_space
@@ -75,6 +76,11 @@ class CurriculumVecEnv(VecEnvWrapper):
     def pool(self) -> tuple[Task, ...]:
         return tuple(self._pool)
 
+    @property
+    def layout(self) -> RowLayout:
+        """The row layout of the current epoch (one instance per entry of :attr:`tasks`)."""
+        return self.venv.layout
+
     def set_pool(self, tasks: Iterable[TaskLike], relayout: bool = False) -> None:
         """Draw the next layouts from ``tasks``; ``relayout=True`` cuts the current epoch at the next step."""
         pool = list(dict.fromkeys(Task.parse(t) for t in tasks))
@@ -89,7 +95,6 @@ class CurriculumVecEnv(VecEnvWrapper):
         except TypeError as error:
             raise ValueError(f"bad environment keyword in {sorted(self.env_kwargs)}: {error}") from error
         self.tasks = layout
-        self._row_instance = venv.agent_instance
         return venv
 
     def _start_epoch(self) -> VecEnvObs:
@@ -119,13 +124,13 @@ class CurriculumVecEnv(VecEnvWrapper):
         return obs, rewards, dones, infos
 
     def _annotate(self, dones: np.ndarray, infos: list[dict[str, Any]]) -> None:
-        starts = self.venv.env_row_starts
-        for b in np.unique(self._row_instance[dones]):
+        layout = self.layout
+        for b in np.unique(layout.row_instance[dones]):
             task = self.tasks[b]
             counted = bool(self._episode_start[b] + self.max_episode_steps <= self.epoch_steps)
-            for row in range(int(starts[b]), int(starts[b]) + task.num_agents):
-                infos[row]["curriculum_task"] = task
-                infos[row]["curriculum_counted"] = counted
+            for info in infos[layout.slice(b)]:
+                info["curriculum_task"] = task
+                info["curriculum_counted"] = counted
             self._episode_start[b] = self._epoch_step
 
     def _cut(self, obs: Any, dones: np.ndarray, infos: list[dict[str, Any]]) -> VecEnvObs:

@@ -24,6 +24,7 @@ from sb3_sacha.envs.config import (
 from sb3_sacha.envs.heuristics import shortest_path_distances
 from sb3_sacha.envs.instances import validate_instance
 from sb3_sacha.envs.kernels import observe_fused
+from sb3_sacha.envs.layout import RowLayout, exclusive_cumsum
 
 # Value of the "relative" heuristic channel where the slot agent's goal cannot be reached (obstacles, outside).
 _BLOCKED = np.float32(1.0)
@@ -78,6 +79,9 @@ def _vertex_losers(claimed: np.ndarray, held: np.ndarray, vertex: np.ndarray) ->
 class GridBatch:
     """State and rules of a batch of MAPF instances in one flat layout.
 
+    Agents are rows of :attr:`layout` (a :class:`~sb3_sacha.envs.layout.RowLayout`): the agents of instance
+    after instance.
+
     :param fov_size: side ``L`` of the square field of view (odd).
     :param num_neighbors: number ``K`` of observation slots (the agent itself and its ``K - 1`` nearest visible agents).
     :param heuristic_norm: ``"relative"`` or ``"global"`` normalisation of the heuristic channel.
@@ -105,6 +109,8 @@ class GridBatch:
         self._win_dc = np.tile(radius, fov_size)
         self._centre = (fov_size * fov_size) // 2
         self.instances: list[Instance] = []
+        #: Which rows (agents) belong to which instance; set with the instances.
+        self.layout: RowLayout
         #: Whether :meth:`observe` uses the compiled kernel (when numba is installed).
         self.use_kernel = True
 
@@ -125,8 +131,7 @@ class GridBatch:
         if not same:  # rebuild the layout, keeping where the agents of the other instances stand
             replaced = set(indices)
             positions = self.positions()
-            kept = {b: positions[self.row_starts[b] : self.row_starts[b] + self.agent_counts[b]]
-                    for b in range(self.num_instances) if b not in replaced}
+            kept = {b: positions[rows] for b, rows in enumerate(self.layout.slices()) if b not in replaced}
             for b, inst in zip(indices, instances):
                 self.instances[b] = inst
             self._build_layout()
@@ -142,24 +147,19 @@ class GridBatch:
         shapes = np.array([inst.shape for inst in self.instances], dtype=np.int64)
         padded = shapes + 2 * pad
         cells = padded[:, 0] * padded[:, 1]
-        counts = np.array([inst.num_agents for inst in self.instances], dtype=np.int64)
-        self.num_instances = len(self.instances)
-        self.num_agents = int(counts.sum())
-        self.agent_counts = counts
-        self.row_starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
-        self.cell_starts = np.concatenate([[0], np.cumsum(cells)[:-1]]).astype(np.int64)
+        self.layout = RowLayout([inst.num_agents for inst in self.instances])
+        self.cell_starts = exclusive_cumsum(cells)
         self.padded_shapes = padded
-        self.agent_instance = np.repeat(np.arange(self.num_instances), counts)
-        n = self.num_agents
+        n, row_instance = self.num_agents, self.layout.row_instance
         self._rows = np.arange(n)
-        width = padded[self.agent_instance, 1]  # (n,) padded row stride of each agent's map
+        width = padded[row_instance, 1]  # (n,) padded row stride of each agent's map
         self._width = width
-        self._cell_base = self.cell_starts[self.agent_instance]
+        self._cell_base = self.cell_starts[row_instance]
         self._win_offsets = self._win_dr[None, :] * width[:, None] + self._win_dc[None, :]  # (n, A)
         deltas = np.array(ACTION_DELTAS, dtype=np.int64)
         self._move_offsets = deltas[None, :, 0] * width[:, None] + deltas[None, :, 1]  # (n, 5)
-        agent_cells = cells[self.agent_instance]
-        self._hmap_base = np.concatenate([[0], np.cumsum(agent_cells)[:-1]]).astype(np.int64)
+        agent_cells = cells[row_instance]
+        self._hmap_base = exclusive_cumsum(agent_cells)
         self._hmap_minus_cell = self._hmap_base - self._cell_base  # add a global cell index to read the agent's map
         total = int(cells.sum())
         self._obstacle = np.ones(total, dtype=bool)
@@ -181,8 +181,8 @@ class GridBatch:
         rows, cols = inst.shape
         hp, wp = self.padded_shapes[b]
         c0 = self.cell_starts[b]
-        r0 = self.row_starts[b]
-        agents = slice(r0, r0 + inst.num_agents)
+        agents = self.layout.slice(b)
+        r0 = agents.start
         block = np.ones((hp, wp), dtype=bool)
         block[pad : pad + rows, pad : pad + cols] = inst.grid
         self._obstacle[c0 : c0 + hp * wp] = block.ravel()
@@ -210,7 +210,7 @@ class GridBatch:
 
     def _place(self, b: int, cells: np.ndarray) -> None:
         """Move the agents of instance ``b`` to ``cells`` (row, col)."""
-        agents = slice(self.row_starts[b], self.row_starts[b] + self.agent_counts[b])
+        agents = self.layout.slice(b)
         self._occupant[self.position[agents]] = -1
         self.position[agents] = self._to_cell(b, cells)
         self._occupant[self.position[agents]] = np.arange(agents.start, agents.stop)
@@ -220,6 +220,15 @@ class GridBatch:
         return self.cell_starts[b] + (rc[:, 0] + self.pad) * wp + (rc[:, 1] + self.pad)
 
     # ------------------------------------------------------------------ queries
+    @property
+    def num_instances(self) -> int:
+        return self.layout.num_instances
+
+    @property
+    def num_agents(self) -> int:
+        """The number of agents of all instances (rows of :attr:`layout`)."""
+        return self.layout.num_rows
+
     def positions(self, rows: np.ndarray | None = None) -> np.ndarray:
         """(n, 2) (row, col) of every agent (or of ``rows``) in its own map."""
         if rows is None:
@@ -238,10 +247,6 @@ class GridBatch:
     def normalized_goal_distances(self) -> np.ndarray:
         """(n,) distance to goal divided by the largest finite distance of the agent's map, in [0, 1]."""
         return self.goal_distances() / self._dmax
-
-    def instance_all(self, flags: np.ndarray) -> np.ndarray:
-        """(B,) whether ``flags`` (n,) holds for every agent of each instance."""
-        return np.add.reduceat(flags.astype(np.int64), self.row_starts) == self.agent_counts
 
     # ------------------------------------------------------------------ dynamics
     def step(self, actions: np.ndarray) -> np.ndarray:

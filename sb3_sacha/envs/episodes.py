@@ -61,18 +61,18 @@ class BatchedEpisodes:
     def replace_instances(self, indices: Sequence[int], instances: Sequence[Instance], rules: Sequence[EpisodeRules]) -> None:
         """Start new episodes on new instances at ``indices``; the other instances' episodes carry on untouched."""
         w = self.world
-        old_starts, old_counts = w.row_starts.copy(), w.agent_counts.copy()
+        before = w.layout
         saved = {name: getattr(self, name).copy() for name in self._ROW_COUNTERS}
         w.replace_instances(indices, instances)
         for b, rule in zip(indices, rules):
             self.rules[b] = rule
         self._build_rule_arrays()
-        if not (np.array_equal(old_starts, w.row_starts) and np.array_equal(old_counts, w.agent_counts)):
+        if w.layout != before:
             # rows are laid out instance after instance, so the kept instances' rows keep their order
             keep = np.ones(w.num_instances, dtype=bool)
             keep[np.asarray(indices)] = False
-            keep_new = keep[w.agent_instance]
-            keep_old = keep[np.repeat(np.arange(len(old_counts)), old_counts)]
+            keep_new = keep[w.layout.row_instance]
+            keep_old = keep[before.row_instance]
             for name, old in saved.items():
                 fresh = np.zeros(w.num_agents, dtype=old.dtype)
                 fresh[keep_new] = old[keep_old]
@@ -83,7 +83,7 @@ class BatchedEpisodes:
 
     def _build_rule_arrays(self) -> None:
         w = self.world
-        per_row = w.agent_instance
+        per_row = w.layout.row_instance
         table = np.array(
             [
                 (r.rewards.move, r.rewards.stay_on_goal, r.rewards.stay_off_goal, r.rewards.collision, r.rewards.goal,
@@ -106,16 +106,12 @@ class BatchedEpisodes:
     def _start_episodes(self, indices: np.ndarray) -> None:
         w = self.world
         self.steps[indices] = 0
-        rows = self.rows_of(indices)
+        rows = w.layout.rows_of(indices)
         self.arrival[rows] = 0
         self.agent_collisions[rows] = 0
         self.returns[rows] = 0.0
         self.last_collided[rows] = False
         self._was_on_goal = w.on_goal()
-
-    def rows_of(self, indices: np.ndarray) -> np.ndarray:
-        """Row indices of every agent of the given instances."""
-        return np.flatnonzero(np.isin(self.world.agent_instance, np.asarray(indices, dtype=np.int64)))
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Advance every instance; return rewards (n,) float32, terminated (B,), truncated (B,), collided (n,)."""
@@ -129,14 +125,15 @@ class BatchedEpisodes:
         reward = np.where(collided, self._r_collision, reward)
         heuristic = -w.normalized_goal_distances()
         reward = shaped_reward(reward, heuristic, self._lambda, self._gamma)
-        terminated = w.instance_all(on_goal)
+        row_instance = w.layout.row_instance
+        terminated = w.layout.all_rows(on_goal)
         if terminated.any():
-            done_rows = terminated[w.agent_instance]
+            done_rows = terminated[row_instance]
             reward = np.where(done_rows, self._r_goal, reward)
         truncated = (self.steps >= self.max_steps) & ~terminated
         arrived = on_goal & ~self._was_on_goal
         reward = reward + np.where(arrived, self._r_arrive, 0.0) + np.where(self._was_on_goal & ~on_goal, self._r_leave, 0.0)
-        self.arrival[arrived] = self.steps[w.agent_instance[arrived]]
+        self.arrival[arrived] = self.steps[row_instance[arrived]]
         self._was_on_goal = on_goal
         self.agent_collisions += collided
         self.last_collided = collided
@@ -147,7 +144,7 @@ class BatchedEpisodes:
     def metrics(self, b: int) -> dict[str, Any]:
         """The episode record of instance ``b`` (call when its episode ends)."""
         w = self.world
-        rows = slice(w.row_starts[b], w.row_starts[b] + w.agent_counts[b])
+        rows = w.layout.slice(b)
         success = bool(w.on_goal()[rows].all())
         max_steps = int(self.max_steps[b])
         times = completion_times(self.arrival[rows], success, max_steps)
@@ -159,6 +156,6 @@ class BatchedEpisodes:
             "collisions": int(self.agent_collisions[rows].sum()),
             "agent_collisions": self.agent_collisions[rows].copy(),
             "returns": self.returns[rows].copy(),
-            "num_agents": int(w.agent_counts[b]),
+            "num_agents": rows.stop - rows.start,
             "max_steps": max_steps,
         }

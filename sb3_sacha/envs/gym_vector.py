@@ -1,4 +1,4 @@
-"""``AgentVectorEnv``: the ``gymnasium.vector.VectorEnv`` face of :class:`~sb3_sacha.envs.vec_env.AgentVecEnv`.
+"""``AgentGymVectorEnv``: the ``gymnasium.vector.VectorEnv`` face of :class:`~sb3_sacha.envs.vec_env.AgentVecEnv`.
 
 The rows are the same (every agent of every MAPF instance is one row); only the API differs: gymnasium's
 ``reset(seed, options) -> (obs, infos)`` and ``step(actions) -> (obs, rewards, terminations, truncations, infos)``
@@ -7,6 +7,9 @@ with infos as a dict of per-row arrays, and same-step autoreset (``metadata["aut
 and, as in :class:`gymnasium.vector.SyncVectorEnv`, ``infos["final_obs"]`` (an object array of per-row observation
 dicts) and ``infos["final_info"]`` hold the finished episode's last observation and info, masked by
 ``infos["_final_obs"]`` / ``infos["_final_info"]``.
+
+(``AgentVecEnv`` is the SB3 ``VecEnv``, ``AgentGymVectorEnv`` the gymnasium ``VectorEnv``; ``AgentVectorEnv`` is the
+gymnasium one's former name, kept while ``sb3_sacha.AgentVectorEnv`` and the README still name it.)
 """
 
 from __future__ import annotations
@@ -22,36 +25,39 @@ from gymnasium.vector.utils import batch_space
 
 from sb3_sacha.envs.vec_env import AgentVecEnv
 
-__all__ = ["AgentVectorEnv"]
+__all__ = ["AgentGymVectorEnv", "AgentVectorEnv"]
 
 #: Keys of an SB3 step info that the gymnasium API carries elsewhere (``final_obs``, the ``truncations`` array).
 _TERMINAL_OBS = "terminal_observation"
 _TIME_LIMIT = "TimeLimit.truncated"
+#: Keys of an SB3 step info left out of ``final_info``: the above, and the row layout (one object for all rows).
+_NOT_FINAL = (_TERMINAL_OBS, _TIME_LIMIT, "row_layout")
 
 Obs = dict[str, np.ndarray]
 
 
 def _final_info(info: dict[str, Any]) -> dict[str, Any]:
-    """``final_info`` of one finished row: its SB3 info minus the keys the gymnasium API carries itself.
+    """``final_info`` of one finished row: its SB3 info minus the keys the gymnasium API carries itself and the layout.
 
     ``episode_metrics`` keeps its scalar entries only: its per-agent arrays have one length per instance, and
     gymnasium stacks info values over rows (each row has its own ``completion_time`` and ``episode["r"]``).
     """
-    final = {key: value for key, value in info.items() if key not in (_TERMINAL_OBS, _TIME_LIMIT)}
+    final = {key: value for key, value in info.items() if key not in _NOT_FINAL}
     metrics = final.get("episode_metrics")
     if isinstance(metrics, dict):
         final["episode_metrics"] = {key: value for key, value in metrics.items() if np.ndim(value) == 0}
     return final
 
 
-class AgentVectorEnv(VectorEnv):
+class AgentGymVectorEnv(VectorEnv):
     """Gymnasium vector environment over MAPF instances in which every agent is one row (``num_envs`` = agents).
 
     It drives an :class:`AgentVecEnv` (all instances stepped in one vectorised call); the spaces are its per-row
     ``Dict`` observation space and ``Discrete(5)``, batched with :func:`gymnasium.vector.utils.batch_space`.
     ``terminations[row]`` is True when the row's instance has every agent on its goal, ``truncations[row]`` when it
     reached its step limit. ``final_info`` holds, per finished row, ``episode`` (``r``, ``l``, ``t``),
-    ``completion_time`` and the scalar ``episode_metrics`` (success, steps, avg_step, collisions, ...).
+    ``completion_time``, ``instance`` (the row's instance) and the scalar ``episode_metrics`` (success, steps,
+    avg_step, collisions, ...); the row layout is ``vec_env.layout``.
 
     ``render()`` returns one frame per instance (not per row). Partial resets (``options["reset_mask"]``) are not
     supported: instances reset themselves when they end.
@@ -65,7 +71,7 @@ class AgentVectorEnv(VectorEnv):
         self._bind(AgentVecEnv(env_fns))
 
     @classmethod
-    def from_vec_env(cls, vec_env: AgentVecEnv) -> AgentVectorEnv:
+    def from_vec_env(cls, vec_env: AgentVecEnv) -> AgentGymVectorEnv:
         """Wrap an existing :class:`AgentVecEnv` (both then share the same rows and state)."""
         if not isinstance(vec_env, AgentVecEnv):
             raise TypeError(f"expected an AgentVecEnv, got {type(vec_env).__name__}")
@@ -95,15 +101,12 @@ class AgentVectorEnv(VectorEnv):
         :param options: reset options of every environment (``grid``, ``starts``, ``goals``).
         """
         if options is not None and "reset_mask" in options:
-            raise ValueError("AgentVectorEnv does not support partial resets (options['reset_mask']): "
+            raise ValueError(f"{type(self).__name__} does not support partial resets (options['reset_mask']): "
                              "instances reset automatically when they end")
         if isinstance(seed, (int, np.integer)):
             self.vec_env.seed(int(seed))
         elif seed is not None:
-            seeds = list(seed)
-            if len(seeds) != self.num_envs:
-                raise ValueError(f"a list of seeds needs one seed per row ({self.num_envs}), got {len(seeds)}")
-            self.vec_env._seeds = seeds
+            self.vec_env.seed_rows(list(seed))
         if options is not None:
             self.vec_env.set_options(options)
         obs = cast(Obs, self.vec_env.reset())
@@ -162,9 +165,12 @@ class AgentVectorEnv(VectorEnv):
             return
         if len(values) != self.num_envs:
             raise ValueError(f"values must hold one value per row ({self.num_envs}), got {len(values)}")
-        vec_env = self.vec_env
-        for k, (start, count) in enumerate(zip(vec_env.env_row_starts, vec_env.agent_counts)):
-            value = values[start]
-            if not all(data_equivalence(values[row], value, exact=True) for row in range(start + 1, start + count)):
-                raise ValueError(f"rows {start}..{start + count - 1} share environment {k} but got different values")
-            vec_env.set_attr(name, value, indices=int(start))
+        for k, rows in enumerate(self.vec_env.layout.slices()):
+            value = values[rows.start]
+            if not all(data_equivalence(other, value, exact=True) for other in values[rows]):
+                raise ValueError(f"rows {rows.start}..{rows.stop - 1} share environment {k} but got different values")
+            self.vec_env.set_attr(name, value, indices=rows.start)
+
+
+#: the former name of :class:`AgentGymVectorEnv` (``sb3_sacha.AgentVectorEnv`` and the README use it)
+AgentVectorEnv = AgentGymVectorEnv

@@ -98,7 +98,8 @@ class POMAPFParallelEnv(ParallelEnv):
         return self.env.render()
 
     def state(self) -> np.ndarray:
-        return np.concatenate([self.env.positions, self.env.instance.goals], axis=1).astype(np.int64)
+        (view,) = self.env.instance_views()
+        return np.concatenate([view.positions, view.goals], axis=1).astype(np.int64)
 
     def close(self) -> None:
         self.env.close()

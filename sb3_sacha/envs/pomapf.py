@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import numbers
 from pathlib import Path
@@ -16,9 +17,11 @@ from sb3_sacha.envs.config import DEFAULT_VERTEX_CONFLICTS, N_ACTIONS, RewardCon
 from sb3_sacha.envs.engine import Instance, make_instance
 from sb3_sacha.envs.episodes import BatchedEpisodes, EpisodeRules
 from sb3_sacha.envs.instances import sample_instance
+from sb3_sacha.envs.layout import RowLayout
 from sb3_sacha.envs.maps import load_map
 from sb3_sacha.envs.rendering import render_ansi, render_rgb
 from sb3_sacha.envs.samplers import MapSource
+from sb3_sacha.envs.view import InstanceView, batch_views
 
 #: the keys of ``reset(options=...)``
 RESET_OPTIONS = frozenset({"grid", "starts", "goals"})
@@ -124,7 +127,7 @@ class POMAPFEnv(gym.Env):
                                   _check_unit("gamma", gamma), _check_int("max_episode_steps", max_episode_steps, 1))
         self.max_episode_steps = self.rules.max_episode_steps
         self._batch = BatchedEpisodes(self.fov_size, self.num_neighbors, heuristic_norm, vertex_conflicts)  # odd L, rules
-        self._slot = 0
+        self._index = 0  # of this environment's instance in ``_batch``
         self._attached = False
         self._initial_seed = seed
         self._needs_reset = True
@@ -139,8 +142,16 @@ class POMAPFEnv(gym.Env):
         self.action_space = spaces.MultiDiscrete(np.full(n, N_ACTIONS))
 
     # ------------------------------------------------------------------ instances
-    def sample_episode(self, options: dict[str, Any] | None = None) -> Instance:
-        """Draw the next episode's instance from this environment's RNG (a fixed instance is returned as is)."""
+    def sample_episode(self, options: dict[str, Any] | None = None, seed: int | None = None) -> Instance:
+        """Draw the next episode's instance from this environment's RNG (a fixed instance is returned as is).
+
+        :param options: reset options (:data:`RESET_OPTIONS`): a grid, or a whole instance (``starts``, ``goals``).
+        :param seed: reseed the RNG first, as ``reset(seed=...)`` does (the constructor's ``seed`` is used once when
+            no seed is given).
+        """
+        seed = self._take_seed(seed)
+        if seed is not None:
+            self._np_random, self._np_random_seed = gym.utils.seeding.np_random(seed)
         options = dict(options or {})
         unknown = sorted(set(options) - RESET_OPTIONS)
         if unknown:
@@ -166,6 +177,12 @@ class POMAPFEnv(gym.Env):
                 break
         raise ValueError(f"the map has fewer free cells than the {self.num_agents} agents requested")
 
+    def _take_seed(self, seed: int | None) -> int | None:
+        """``seed``, or the constructor's seed the first time none is given."""
+        if seed is None and self._initial_seed is not None:
+            seed, self._initial_seed = self._initial_seed, None
+        return seed
+
     def _draw_grid(self, rng: np.random.Generator) -> np.ndarray:
         source = self._map_source
         return np.ascontiguousarray(source(rng) if callable(source) else source, dtype=bool)
@@ -174,9 +191,7 @@ class POMAPFEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[dict[str, np.ndarray], dict]:
         if self._attached:
             raise RuntimeError("this environment is driven by an AgentVecEnv; reset the vector environment instead")
-        if seed is None and self._initial_seed is not None:
-            seed, self._initial_seed = self._initial_seed, None
-        super().reset(seed=seed)
+        super().reset(seed=self._take_seed(seed))
         self._batch.set_instances([self.sample_episode(options)], [self.rules])
         self._needs_reset = False
         return self._observation(), self._step_info()
@@ -208,39 +223,50 @@ class POMAPFEnv(gym.Env):
         }
 
     # ------------------------------------------------------------------ state
-    def _rows(self) -> slice:
-        world = self._batch.world
-        start = int(world.row_starts[self._slot])
-        return slice(start, start + self.num_agents)
+    @property
+    def layout(self) -> RowLayout:
+        """The row layout of this environment's agents: one instance of ``num_agents`` rows."""
+        return RowLayout([self.num_agents])
+
+    def instance_views(self) -> list[InstanceView]:
+        """The live state of this environment's instance, as one :class:`~sb3_sacha.envs.view.InstanceView` (index 0,
+        rows ``0 .. num_agents``) in a list, like :meth:`AgentVecEnv.instance_views`."""
+        view = batch_views(self._batch, [self._index])[0]
+        return [dataclasses.replace(view, index=0, rows=self.layout.slice(0))]
 
     @property
     def instance(self) -> Instance:
         """The current instance (grid, starts, goals, distance maps)."""
         if not self._batch.world.instances:
             raise RuntimeError("call reset() first")
-        return self._batch.world.instances[self._slot]
+        return self._batch.world.instances[self._index]
 
     @property
     def positions(self) -> np.ndarray:
         """(n, 2) current cells (row, col)."""
-        return self._batch.world.positions()[self._rows()]
+        return self.instance_views()[0].positions
 
     def render(self) -> str | np.ndarray | None:
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode='ansi' or 'rgb_array'")
             return None
-        inst = self.instance
-        if self.render_mode == "ansi":
-            return render_ansi(inst.grid, self.positions, inst.goals)
-        return render_rgb(inst.grid, self.positions, inst.goals)
+        view = self.instance_views()[0]
+        draw = render_ansi if self.render_mode == "ansi" else render_rgb
+        return draw(view.grid, view.positions, view.goals)
 
-    # ------------------------------------------------------------------ AgentVecEnv hooks
-    def _attach(self, batch: BatchedEpisodes, slot: int) -> None:
-        """Let an AgentVecEnv drive this environment's instance inside its shared batch."""
-        self._batch, self._slot, self._attached = batch, slot, True
+    # ------------------------------------------------------------------ shared batches
+    @property
+    def attached(self) -> bool:
+        """Whether a vector environment drives this environment's instance (see :meth:`attach`)."""
+        return self._attached
 
-    def _seed_rng(self, seed: int | None) -> None:
-        if seed is None and self._initial_seed is not None:
-            seed, self._initial_seed = self._initial_seed, None
-        if seed is not None or self._np_random is None:
-            self._np_random, self._np_random_seed = gym.utils.seeding.np_random(seed)
+    def attach(self, batch: BatchedEpisodes, index: int) -> None:
+        """Hand this environment's instance over to instance ``index`` of a shared ``batch`` (what an AgentVecEnv does).
+
+        From then on the vector environment resets and steps the instance (this environment's ``reset`` and ``step``
+        raise); this environment draws the instances (:meth:`sample_episode`) and its state reads the shared batch.
+
+        :param batch: the episodes of every instance of the vector environment.
+        :param index: this environment's instance in ``batch``.
+        """
+        self._batch, self._index, self._attached = batch, index, True

@@ -15,8 +15,10 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 
 from sb3_sacha.envs.config import N_ACTIONS
 from sb3_sacha.envs.episodes import BatchedEpisodes
+from sb3_sacha.envs.layout import RowLayout
 from sb3_sacha.envs.pomapf import POMAPFEnv, agent_observation_space
 from sb3_sacha.envs.rendering import render_ansi, render_rgb
+from sb3_sacha.envs.view import InstanceView, batch_views
 
 #: upper bound of the integer cell coordinates in the observation and state spaces
 INT_HIGH = np.iinfo(np.int32).max
@@ -81,12 +83,15 @@ def pad_images(images: Sequence[np.ndarray]) -> list[np.ndarray]:
 class AgentVecEnv(VecEnv):
     """Vectorised MAPF where each agent of each instance is one row (``num_envs`` = total number of agents).
 
-    Rows are laid out instance after instance. All :class:`POMAPFEnv` instances are stepped together in one
-    vectorised call of a shared engine (maps of different sizes included); the sub-environments then only draw
-    new instances and hold settings. When an instance ends, all its rows are done, it resets automatically,
-    ``infos[row]["terminal_observation"]`` holds the row's last observation, ``"TimeLimit.truncated"`` marks a
-    truncation, and ``"episode"`` (``r``, ``l``, ``t``) plus ``"episode_metrics"`` (success, completion times,
-    average step per agent, collisions) describe the finished episode.
+    Rows are laid out instance after instance (:attr:`layout`, a :class:`~sb3_sacha.envs.layout.RowLayout`). All
+    :class:`POMAPFEnv` instances are stepped together in one vectorised call of a shared engine (maps of different
+    sizes included); the sub-environments then only draw new instances and hold settings. When an instance ends,
+    all its rows are done, it resets automatically, ``infos[row]["terminal_observation"]`` holds the row's last
+    observation, ``"TimeLimit.truncated"`` marks a truncation, ``"episode"`` (``r``, ``l``, ``t``) plus
+    ``"episode_metrics"`` (success, completion times, average step per agent, collisions) describe the finished
+    episode, and ``"instance"`` (its index) with ``"row_layout"`` (:attr:`layout`) say which rows it had.
+    :meth:`instance_views` gives the live state of every instance (map, goals, distance maps, positions) to
+    privileged readers: baselines, the shield, rendering.
 
     Besides the agent's own observation (``fov``, ``neighbors``, ``slot_mask``) every row carries
     ``neighbor_rows`` (row of each slot, -1 if empty), ``group`` (first row of its instance) and ``position``.
@@ -116,30 +121,50 @@ class AgentVecEnv(VecEnv):
             if settings != expected:
                 raise ValueError(f"environment {k} has (fov_size, num_neighbors, heuristic_norm, vertex_conflicts)="
                                  f"{settings}, environment 0 has {expected}")
-        counts = np.array([env.num_agents for env in self.envs], dtype=np.int64)
-        self.agent_counts = counts
-        self.env_row_starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
-        self._row_env = np.repeat(np.arange(len(self.envs)), counts)
-        num_rows = int(counts.sum())
+        #: which rows belong to which environment (instance): fixed for the VecEnv's life
+        self.layout = RowLayout([env.num_agents for env in self.envs])
         self._batch = BatchedEpisodes(first.fov_size, first.num_neighbors, first.heuristic_norm, first.vertex_conflicts)
         for k, env in enumerate(self.envs):
-            env._attach(self._batch, k)
-        observation_space = row_observation_space(first.num_neighbors, first.fov_size, num_rows, int(counts.max()))
-        super().__init__(num_rows, observation_space, spaces.Discrete(N_ACTIONS))
+            env.attach(self._batch, k)
+        layout = self.layout
+        observation_space = row_observation_space(first.num_neighbors, first.fov_size, layout.num_rows,
+                                                  int(layout.counts.max()))
+        super().__init__(layout.num_rows, observation_space, spaces.Discrete(N_ACTIONS))
         self._actions: np.ndarray | None = None
         self._episode_start = np.zeros(len(self.envs))
         self._started = False
 
-    # ------------------------------------------------------------------ helpers
+    # ------------------------------------------------------------------ layout and instance state
     @property
     def num_instances(self) -> int:
-        return len(self.envs)
+        return self.layout.num_instances
+
+    # the layout's arrays under their former names, still read by the evaluation, SACHA and the benchmarks
+    @property
+    def agent_counts(self) -> np.ndarray:
+        """(instances,) agents of each environment: ``layout.counts``."""
+        return self.layout.counts
+
+    @property
+    def env_row_starts(self) -> np.ndarray:
+        """(instances,) first row of each environment: ``layout.starts``."""
+        return self.layout.starts
+
+    @property
+    def agent_instance(self) -> np.ndarray:
+        """(num_envs,) instance (environment) index of every row: ``layout.row_instance``."""
+        return self.layout.row_instance
+
+    def instance_views(self) -> list[InstanceView]:
+        """The live state of every instance (map, goals, distance maps, positions, step, rows), in instance order."""
+        return batch_views(self._batch)
+
+    # ------------------------------------------------------------------ helpers
 
     def _observe(self, rows: np.ndarray | None = None) -> dict[str, np.ndarray]:
         world = self._batch.world
         fov, neighbors = world.observe(rows)
-        row_ids = np.arange(self.num_envs) if rows is None else rows
-        group = self.env_row_starts[self._row_env[row_ids]]
+        group = self.layout.first_row_of_rows.copy() if rows is None else self.layout.first_row_of_rows[rows]
         empty = neighbors < 0
         return {
             "fov": fov,
@@ -154,16 +179,30 @@ class AgentVecEnv(VecEnv):
         """Next instances of environments ``indices``; seeds and options set for the next reset apply to ``reset()`` only."""
         instances = []
         for k in indices:
-            env = self.envs[k]
-            first_row = int(self.env_row_starts[k])
-            env._seed_rng(self._seeds[first_row] if explicit_reset else None)
-            instances.append(env.sample_episode((self._options[first_row] or None) if explicit_reset else None))
+            first_row = int(self.layout.starts[k])
+            seed, options = (self._seeds[first_row], self._options[first_row] or None) if explicit_reset else (None, None)
+            instances.append(self.envs[k].sample_episode(options, seed=seed))
         return instances
 
+    def _check_layout(self) -> None:
+        if self._batch.world.layout != self.layout:
+            raise RuntimeError(f"the environments' agent counts changed from {self.layout.counts.tolist()} to "
+                               f"{self._batch.world.layout.counts.tolist()}: an AgentVecEnv's rows are fixed")
+
     # ------------------------------------------------------------------ VecEnv API
+    def seed_rows(self, seeds: Sequence[int | None]) -> None:
+        """Seeds of the next ``reset()``, one per row, as :meth:`seed` sets them (an instance uses its first row's).
+
+        :param seeds: one seed (or None: no reseeding) per row.
+        """
+        if len(seeds) != self.num_envs:
+            raise ValueError(f"a list of seeds needs one seed per row ({self.num_envs}), got {len(seeds)}")
+        self._seeds = list(seeds)
+
     def reset(self) -> VecEnvObs:
         indices = np.arange(len(self.envs))
         self._batch.set_instances(self._new_instances(indices, explicit_reset=True), [env.rules for env in self.envs])
+        self._check_layout()
         self._reset_seeds()
         self._reset_options()
         self._episode_start[:] = time.perf_counter()
@@ -184,7 +223,7 @@ class AgentVecEnv(VecEnv):
         rewards, terminated, truncated, _ = batch.step(actions)
         finished = terminated | truncated
         obs = self._observe()
-        dones = finished[batch.world.agent_instance]
+        dones = finished[self.layout.row_instance]
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
         if finished.any():
             self._finish_episodes(np.flatnonzero(finished), terminated, truncated, obs, infos)
@@ -193,7 +232,7 @@ class AgentVecEnv(VecEnv):
     def _finish_episodes(self, indices: np.ndarray, terminated: np.ndarray, truncated: np.ndarray,
                          obs: dict[str, np.ndarray], infos: list[dict[str, Any]]) -> None:
         batch, now = self._batch, time.perf_counter()
-        rows = batch.rows_of(indices)
+        rows = self.layout.rows_of(indices)
         terminal = {key: value[rows] for key, value in obs.items()}  # fancy indexing copies
         position = 0
         for b in indices:
@@ -209,16 +248,13 @@ class AgentVecEnv(VecEnv):
                 info["episode_metrics"] = metrics
                 info["completion_time"] = int(metrics["completion_times"][k])
                 info["is_success"] = metrics["success"]  # SB3 logs rollout/success_rate from it
+                info["instance"], info["row_layout"] = int(b), self.layout
                 position += 1
-        layout = batch.world.row_starts.copy(), batch.world.agent_counts.copy()
         batch.replace_instances(indices, self._new_instances(indices), [self.envs[b].rules for b in indices])
+        self._check_layout()
         self._episode_start[indices] = now
-        if np.array_equal(layout[0], batch.world.row_starts) and np.array_equal(layout[1], batch.world.agent_counts):
-            fresh = self._observe(rows)
-            for key, value in fresh.items():
-                obs[key][rows] = value
-        else:  # pragma: no cover - only when an environment changes its number of agents
-            obs.update(self._observe())
+        for key, value in self._observe(rows).items():
+            obs[key][rows] = value
 
     def close(self) -> None:
         for env in self.envs:
@@ -226,7 +262,7 @@ class AgentVecEnv(VecEnv):
 
     # ------------------------------------------------------------------ attributes (rows map to their environment)
     def _row_envs(self, indices: VecEnvIndices) -> list[gym.Env]:
-        return [self.envs[self._row_env[i]] for i in self._get_indices(indices)]
+        return [self.envs[self.layout.row_instance[i]] for i in self._get_indices(indices)]
 
     def _distinct_envs(self, indices: VecEnvIndices) -> list[gym.Env]:
         seen: dict[int, gym.Env] = {}
@@ -250,27 +286,18 @@ class AgentVecEnv(VecEnv):
         """Whether each row's environment, as its callable built it (wrappers included), is wrapped in ``wrapper_class``."""
         from stable_baselines3.common import env_util
 
-        return [env_util.is_wrapped(self._given_envs[self._row_env[i]], wrapper_class) for i in self._get_indices(indices)]
+        given = [self._given_envs[self.layout.row_instance[i]] for i in self._get_indices(indices)]
+        return [env_util.is_wrapped(env, wrapper_class) for env in given]
 
     # ------------------------------------------------------------------ rendering
     def get_images(self) -> Sequence[np.ndarray | None]:
         """One RGB image per instance (not per row)."""
-        world = self._batch.world
-        positions = world.positions()
-        return [
-            render_rgb(inst.grid, positions[world.row_starts[b] : world.row_starts[b] + inst.num_agents], inst.goals)
-            for b, inst in enumerate(world.instances)
-        ]
+        return [render_rgb(view.grid, view.positions, view.goals) for view in self.instance_views()]
 
     def render(self, mode: str | None = None) -> np.ndarray | str | None:
         mode = mode or self.render_mode
         if mode == "ansi":
-            world = self._batch.world
-            positions = world.positions()
-            return "\n\n".join(
-                render_ansi(inst.grid, positions[world.row_starts[b] : world.row_starts[b] + inst.num_agents], inst.goals)
-                for b, inst in enumerate(world.instances)
-            )
+            return "\n\n".join(render_ansi(view.grid, view.positions, view.goals) for view in self.instance_views())
         if mode == "rgb_array" and self.render_mode == "rgb_array":
             return tile_images(pad_images(self.get_images()))
         return super().render(mode)
@@ -289,8 +316,3 @@ class AgentVecEnv(VecEnv):
     def collisions(self) -> np.ndarray:
         """(num_envs,) whether each row's last move collided."""
         return self._batch.last_collided.copy()
-
-    @property
-    def agent_instance(self) -> np.ndarray:
-        """(num_envs,) instance (environment) index of every row."""
-        return self._row_env.copy()
