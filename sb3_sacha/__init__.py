@@ -2,7 +2,7 @@
 
 import os
 
-from sb3_sacha.envs import AgentVecEnv, AgentVectorEnv, POMAPFEnv, register_envs
+from sb3_sacha.envs import AgentGymVectorEnv, AgentVecEnv, POMAPFEnv, register_envs
 from sb3_sacha.pretrained import load_pretrained
 from sb3_sacha.sacha import SACHA, AttnCommPolicy, AttnPolicy, HeuristicAttentionExtractor
 
@@ -13,8 +13,8 @@ register_envs()
 
 __all__ = [
     "SACHA",
+    "AgentGymVectorEnv",
     "AgentVecEnv",
-    "AgentVectorEnv",
     "AttnCommPolicy",
     "AttnPolicy",
     "HeuristicAttentionExtractor",

@@ -624,13 +624,6 @@ def test_vector_env_works_with_gymnasium_vector_wrappers() -> None:
     assert [row["final_info"]["completion_time"] for row in rows] == [2, 1]
 
 
-def test_the_former_name_of_the_gymnasium_vector_env_still_imports() -> None:
-    import sb3_sacha
-    from sb3_sacha.envs import AgentVectorEnv
-
-    assert AgentVectorEnv is AgentGymVectorEnv and sb3_sacha.AgentVectorEnv is AgentGymVectorEnv
-
-
 def test_vector_env_seeding_matches_agent_vec_env() -> None:
     env = AgentGymVectorEnv(layout_fns())
     first, _ = env.reset(seed=SEED)

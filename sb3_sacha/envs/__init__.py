@@ -8,7 +8,7 @@ from sb3_sacha.envs.config import ACTION_NAMES, N_ACTIONS, RewardConfig
 from sb3_sacha.envs.curriculum_vec_env import CurriculumVecEnv
 from sb3_sacha.envs.engine import GridBatch, Instance, make_instance
 from sb3_sacha.envs.episodes import EpisodeRules
-from sb3_sacha.envs.gym_vector import AgentGymVectorEnv, AgentVectorEnv
+from sb3_sacha.envs.gym_vector import AgentGymVectorEnv
 from sb3_sacha.envs.heuristics import shortest_path_distances
 from sb3_sacha.envs.instances import connected_components, sample_instance, validate_instance
 from sb3_sacha.envs.layout import RowLayout
@@ -34,7 +34,6 @@ __all__ = [
     "ACTION_NAMES",
     "AgentGymVectorEnv",
     "AgentVecEnv",
-    "AgentVectorEnv",
     "CURRICULUM_ENV_ID",
     "CurriculumVecEnv",
     "EpisodeRules",

@@ -8,8 +8,7 @@ and, as in :class:`gymnasium.vector.SyncVectorEnv`, ``infos["final_obs"]`` (an o
 dicts) and ``infos["final_info"]`` hold the finished episode's last observation and info, masked by
 ``infos["_final_obs"]`` / ``infos["_final_info"]``.
 
-(``AgentVecEnv`` is the SB3 ``VecEnv``, ``AgentGymVectorEnv`` the gymnasium ``VectorEnv``; ``AgentVectorEnv`` is the
-gymnasium one's former name, kept while ``sb3_sacha.AgentVectorEnv`` and the README still name it.)
+(``AgentVecEnv`` is the SB3 ``VecEnv``, ``AgentGymVectorEnv`` the gymnasium ``VectorEnv``.)
 """
 
 from __future__ import annotations
@@ -25,7 +24,7 @@ from gymnasium.vector.utils import batch_space
 
 from sb3_sacha.envs.vec_env import AgentVecEnv
 
-__all__ = ["AgentGymVectorEnv", "AgentVectorEnv"]
+__all__ = ["AgentGymVectorEnv"]
 
 #: Keys of an SB3 step info that the gymnasium API carries elsewhere (``final_obs``, the ``truncations`` array).
 _TERMINAL_OBS = "terminal_observation"
@@ -171,6 +170,3 @@ class AgentGymVectorEnv(VectorEnv):
                 raise ValueError(f"rows {rows.start}..{rows.stop - 1} share environment {k} but got different values")
             self.vec_env.set_attr(name, value, indices=rows.start)
 
-
-#: the former name of :class:`AgentGymVectorEnv` (``sb3_sacha.AgentVectorEnv`` and the README use it)
-AgentVectorEnv = AgentGymVectorEnv

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from sb3_sacha.common.validation import check_positive_int
+from sb3_sacha.envs.layout import RowLayout
 from sb3_sacha.envs.pictures import check_picture_format, save_episode
 from sb3_sacha.envs.pomapf import POMAPFEnv
 from sb3_sacha.evaluation.policies import PolicySource, pomapf_row_observation, resolve_policy
@@ -39,9 +40,7 @@ class _SingleEnv:
         n = env.num_agents
         self.env, self.seed, self.envs = env, seed, [env]
         self.num_envs, self.num_instances = n, 1
-        self.agent_instance = np.zeros(n, dtype=np.int64)
-        self.env_row_starts = np.zeros(1, dtype=np.int64)
-        self.agent_counts = np.array([n], dtype=np.int64)
+        self.layout = RowLayout([n])
 
     @property
     def positions(self) -> np.ndarray:
@@ -73,8 +72,8 @@ def rollout(venv: Any, policy: Any, active_filter: Any = None, deterministic: bo
     :param deterministic: passed to ``predict``
     :return: the first episode of every instance (None for one that did not end within its step limit)
     """
-    row_instance = venv.agent_instance
-    starts, counts = venv.env_row_starts, venv.agent_counts
+    layout: RowLayout = venv.layout
+    row_instance = layout.row_instance
     limit = int(max(env.max_episode_steps for env in venv.envs))
     trajectory = np.empty((limit + 1, venv.num_envs, 2), dtype=np.int32)
     obs = venv.reset()
@@ -89,8 +88,9 @@ def rollout(venv: Any, policy: Any, active_filter: Any = None, deterministic: bo
         actions, state = policy.predict(obs, state, None, deterministic)
         obs, _, dones, infos = venv.step(actions)
         trajectory[t] = venv.positions
-        for b in np.flatnonzero(running & dones[starts]):
-            rows = range(int(starts[b]), int(starts[b] + counts[b]))
+        for b in np.flatnonzero(running & dones[layout.starts]):
+            span = layout.slice(int(b))
+            rows = range(span.start, span.stop)
             trajectory[t, rows.start : rows.stop] = np.stack([infos[row]["terminal_observation"]["position"] for row in rows])
             paths = trajectory[: t + 1, rows.start : rows.stop].transpose(1, 0, 2).copy()
             episodes[int(b)] = Episode(paths, infos[rows.start]["episode_metrics"], instances[int(b)])
