@@ -37,8 +37,8 @@ MUTATIONS = [
     ("sb3_sacha/sacha/sacha.py", "self._last_hidden = None  # SB3 resets", "pass  # SB3 resets", "second_learn"),
     ("sb3_sacha/sacha/sacha.py", "self.policy.action_logits(self._last_obs, hidden) if self.policy.hidden_size",
      "(None, None) if self.policy.hidden_size", "warm_up"),
-    ("sb3_sacha/sacha/policies.py", "    return th.bmm(match, memory)\n", "    return memory * slot_mask.unsqueeze(-1)\n",
-     "carries_each_memory"),
+    ("sb3_sacha/sacha/policies.py", "    return th.bmm(match, slot_hidden)\n",
+     "    return slot_hidden * slot_mask.unsqueeze(-1)\n", "carries_each_memory"),
     ("sb3_sacha/sacha/policies.py", "fov = obs.fov[obs.neighbor_rows.clamp(min=0), 0]", "fov = obs.fov[:, :]",
      "members_own_observations"),
 ]

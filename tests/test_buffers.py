@@ -1,4 +1,5 @@
-"""MultiAgentReplayBuffer: n-step returns against a hand-computed sum, episode ends, the write head and memory."""
+"""MultiAgentReplayBuffer: n-step returns against a hand-computed sum, episode ends, the write head and the hidden state;
+the observation type and its conversion."""
 
 from __future__ import annotations
 
@@ -127,3 +128,27 @@ def last_transition(buffer: MultiAgentReplayBuffer) -> tuple:
     obs = venv.reset()
     return obs, obs, np.zeros(4, dtype=np.int64), np.zeros(4), np.zeros(4, dtype=bool), [{} for _ in range(4)], \
         np.zeros((4, 3), dtype=np.float32)
+
+
+def test_one_observation_type_and_one_conversion_shared_by_buffer_policy_and_evaluation() -> None:
+    from sb3_sacha.common import buffers, type_aliases
+    from sb3_sacha.evaluation.policies import pomapf_row_observation
+    from sb3_sacha.sacha import policies
+
+    assert buffers.MultiAgentObservation is type_aliases.MultiAgentObservation  # the former import paths still work
+    assert buffers.MultiAgentReplaySamples is type_aliases.MultiAgentReplaySamples
+    assert policies.to_observation is type_aliases.to_observation
+    env = make_pomapf("POMAPF-v0", num_agents=3, map_size=6, density=0.0)
+    obs, _ = env.reset(seed=0)
+    rows = pomapf_row_observation(obs, env.positions)
+    np.testing.assert_array_equal(rows["neighbor_rows"], obs["neighbors"])
+    assert rows["group"].shape == (3, 1) and not rows["group"].any()
+    converted = type_aliases.to_observation(obs, "cpu", positions=env.positions)
+    np.testing.assert_array_equal(converted.position.numpy(), np.asarray(env.positions))
+    np.testing.assert_array_equal(converted.slot_mask.numpy(), (obs["neighbors"] >= 0).astype(np.float32))
+    assert (type_aliases.to_observation(obs, "cpu").position == -1).all()  # positions unknown
+    venv = AgentVecEnv([lambda: make_pomapf("POMAPF-v0", num_agents=2, map_size=6, density=0.0) for _ in range(2)])
+    vec_obs = venv.reset()
+    passed = type_aliases.row_observation(vec_obs)  # AgentVecEnv rows pass as they are
+    assert passed.keys() == vec_obs.keys() and all(passed[key] is vec_obs[key] for key in vec_obs)
+    np.testing.assert_array_equal(type_aliases.to_observation(vec_obs, "cpu").group.numpy(), vec_obs["group"].reshape(-1))

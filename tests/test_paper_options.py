@@ -8,7 +8,7 @@ import pytest
 import torch as th
 
 from sb3_sacha import SACHA, AgentVecEnv
-from sb3_sacha.common.buffers import MultiAgentObservation
+from sb3_sacha.common.type_aliases import MultiAgentObservation
 from sb3_sacha.envs import make_pomapf
 from sb3_sacha.sacha.policies import (
     ARCHITECTURE,

@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import io
+
 import numpy as np
 import pytest
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_sacha import SACHA, AgentVecEnv
-from sb3_sacha.common.buffers import MultiAgentObservation, MultiAgentReplayBuffer
+from sb3_sacha.common.buffers import MultiAgentReplayBuffer
+from sb3_sacha.common.type_aliases import MultiAgentObservation
 from sb3_sacha.envs import make_pomapf
 from sb3_sacha.sacha.policies import PRESETS, neighbor_action_onehot, to_observation
 
@@ -237,6 +240,30 @@ def test_critic_memory_option_reads_only_the_agents_own_memory(tmp_path) -> None
         model.critic(obs, neighbor_action_onehot(actions, obs))
     model.save(tmp_path / "m.zip")
     assert SACHA.load(tmp_path / "m.zip").policy.critic_memory
+
+
+def test_critic_memory_weights_load_from_their_former_key(tmp_path) -> None:
+    """Files whose critics store the hidden-state projection under ``memory`` load it into ``hidden_projection``."""
+    import zipfile
+
+    model = small_model(policy_kwargs={"features_extractor_kwargs": SMALL, "critic_memory": True}).learn(60)
+    model.save(tmp_path / "new.zip")
+    state = model.policy.state_dict()
+    renamed = {key.replace(".hidden_projection.", ".memory."): value for key, value in state.items()}
+    assert sum(".memory." in key for key in renamed) > sum(".memory." in key for key in state)
+    with zipfile.ZipFile(tmp_path / "new.zip") as source, zipfile.ZipFile(tmp_path / "old.zip", "w") as target:
+        for item in source.infolist():
+            if item.filename == "policy.pth":
+                buffer = io.BytesIO()
+                th.save(renamed, buffer)
+                target.writestr(item, buffer.getvalue())
+            else:
+                target.writestr(item, source.read(item))
+    loaded = SACHA.load(tmp_path / "old.zip", env=small_venv())
+    for key, value in loaded.policy.state_dict().items():
+        assert th.equal(value, state[key]), key
+    loaded.learning_starts = 0
+    loaded.learn(30, reset_num_timesteps=False)  # the optimizers' states fit the parameters
 
 
 def test_critic_sees_only_the_subgroup() -> None:

@@ -72,28 +72,33 @@ def check_writable(path: str | os.PathLike, option: str, folder: bool = False) -
 
 
 @contextlib.contextmanager
+def _reported_as(path: Path) -> Iterator[None]:
+    """An OS error inside becomes an :class:`OutputError` naming ``path`` (an OutputError passes as it is)."""
+    try:
+        yield
+    except OutputError:
+        raise
+    except OSError as error:
+        raise OutputError(path, _reason(error)) from None
+
+
+@contextlib.contextmanager
 def atomic_file(path: str | os.PathLike) -> Iterator[Path]:
     """Yield a temporary path (same folder and suffix as ``path``) to write; it replaces ``path`` on success.
 
     An OS error while making, writing or renaming the temporary file is an :class:`OutputError` naming ``path``.
     """
     path = Path(path)
-    try:
+    with _reported_as(path):
         path.parent.mkdir(parents=True, exist_ok=True)
         handle, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}")
-    except OSError as error:
-        raise OutputError(path, _reason(error)) from None
     os.close(handle)
     temporary = Path(name)
     try:
-        try:
+        with _reported_as(path):
             yield temporary
             os.chmod(temporary, 0o666 & ~_umask())
             os.replace(temporary, path)
-        except OutputError:
-            raise
-        except OSError as error:
-            raise OutputError(path, _reason(error)) from None
     finally:
         temporary.unlink(missing_ok=True)
 
@@ -102,13 +107,11 @@ def atomic_file(path: str | os.PathLike) -> Iterator[Path]:
 def atomic_dir(path: str | os.PathLike) -> Iterator[Path]:
     """Yield a staging folder; on success its files move into ``path`` (created if missing, other files kept)."""
     path = Path(path)
-    try:
+    with _reported_as(path):
         path.parent.mkdir(parents=True, exist_ok=True)
         staging = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.partial-"))
-    except OSError as error:
-        raise OutputError(path, _reason(error)) from None
     try:
-        try:
+        with _reported_as(path):
             yield staging
             os.chmod(staging, 0o777 & ~_umask())
             if not path.exists():
@@ -116,10 +119,6 @@ def atomic_dir(path: str | os.PathLike) -> Iterator[Path]:
             else:
                 for file in staging.iterdir():
                     os.replace(file, path / file.name)
-        except OutputError:
-            raise
-        except OSError as error:
-            raise OutputError(path, _reason(error)) from None
     finally:
         shutil.rmtree(staging, ignore_errors=True)
 

@@ -2,36 +2,16 @@
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import BaseBuffer
 
+from sb3_sacha.common.type_aliases import MultiAgentObservation, MultiAgentReplaySamples, to_observation
 
-class MultiAgentObservation(NamedTuple):
-    """Observations of a batch of rows as tensors (the AgentVecEnv row layout)."""
-
-    fov: th.Tensor  # (B, K, 3, L, L) float32
-    slot_mask: th.Tensor  # (B, K) float32
-    neighbor_rows: th.Tensor  # (B, K) long, row within the sampled step (-1 empty)
-    group: th.Tensor  # (B,) long
-    position: th.Tensor  # (B, 2) long
-
-
-class MultiAgentReplaySamples(NamedTuple):
-    """A batch of whole vector steps: ``steps`` x ``rows`` agent transitions, rows of one step contiguous."""
-
-    observations: MultiAgentObservation
-    next_observations: MultiAgentObservation
-    actions: th.Tensor  # (B,) long
-    rewards: th.Tensor  # (B,) reward, or the discounted sum of the n rewards with n-step returns
-    dones: th.Tensor  # (B,) 1 where the episode terminated (not on truncation)
-    hidden: th.Tensor  # (B, H) memory state before the observation
-    weights: th.Tensor  # (B,) 1 / M(e), normalised to mean 1 (Eq. 4's per-experience average)
-    discounts: th.Tensor | None = None  # (B,) gamma^m of the bootstrap after m steps (n-step returns only)
-    next_hidden: th.Tensor | None = None  # (B, H) stored memory before the next observation (n-step returns only)
+__all__ = ["MultiAgentObservation", "MultiAgentReplayBuffer", "MultiAgentReplaySamples"]
 
 
 class _ObservationStore:
@@ -63,25 +43,21 @@ class _ObservationStore:
         binary = th.as_tensor(self.binary[index], device=device)
         heuristic = th.as_tensor(self.heuristic[index], device=device)
         fov = th.cat([binary.float(), heuristic.float().unsqueeze(-3)], dim=-3)
-        fov = fov.flatten(0, 1)  # (steps * rows, K, 3, L, L)
         neighbor_rows = self.neighbor_rows[index]
         # rows of the sampled steps are laid out step after step: shift each step's row indices
         offset = (np.arange(len(steps)) * rows)[:, None, None]
-        gathered_rows = np.where(neighbor_rows >= 0, neighbor_rows + offset, -1).reshape(-1, neighbor_rows.shape[-1])
-        group = (self.group[index] + offset[:, :, 0]).reshape(-1)
-        return MultiAgentObservation(
-            fov=fov,
-            slot_mask=th.as_tensor(gathered_rows >= 0, device=device).float(),
-            neighbor_rows=th.as_tensor(gathered_rows, device=device).long(),
-            group=th.as_tensor(group, device=device).long(),
-            position=th.as_tensor(self.position[index].reshape(-1, 2), device=device).long(),
-        )
+        return to_observation({
+            "fov": fov.flatten(0, 1),  # (steps * rows, K, 3, L, L)
+            "neighbor_rows": np.where(neighbor_rows >= 0, neighbor_rows + offset, -1).reshape(-1, neighbor_rows.shape[-1]),
+            "group": (self.group[index] + offset[:, :, 0]).reshape(-1),
+            "position": self.position[index].reshape(-1, 2),
+        }, device)
+
+    _ARRAYS = ("binary", "heuristic", "neighbor_rows", "group", "position")
 
     @property
     def nbytes(self) -> int:
-        return sum(a.nbytes for a in (self.binary, self.heuristic, self.neighbor_rows, self.group, self.position))
-
-    _ARRAYS = ("binary", "heuristic", "neighbor_rows", "group", "position")
+        return sum(getattr(self, name).nbytes for name in self._ARRAYS)
 
     def resized(self, size: int) -> _ObservationStore:
         """A store with the first ``size`` entries (views when shrinking), zero-padded when growing."""
@@ -103,15 +79,22 @@ class MultiAgentReplayBuffer(BaseBuffer):
     """Replay buffer of whole vector steps of an :class:`~sb3_sacha.envs.AgentVecEnv`.
 
     Sampling draws vector steps and returns all their rows, so the critic can gather each agent's neighbours'
-    actions and next actions, and the communication layer whole instances, from the same time step. The memory
-    (GRU) state before each observation is stored with the transition (stored-state recurrent replay).
+    actions and next actions, and the communication layer whole instances, from the same time step. The recurrent
+    hidden state before each observation is stored with the transition (stored-state recurrent replay).
 
     :param buffer_size: capacity in agent transitions (as in SB3: divided by the number of rows).
-    :param hidden_size: size of the stored memory state (0 = none).
+    :param observation_space: the AgentVecEnv row observation space (a Dict with ``fov``).
+    :param action_space: the action space.
+    :param device: PyTorch device of the sampled tensors.
+    :param n_envs: number of agent rows of the AgentVecEnv.
+    :param optimize_memory_usage: not supported (must be False): the observations are stored compactly instead.
+    :param handle_timeout_termination: handle timeout termination (due to a time limit) separately: a truncated
+        episode bootstraps from its last observation.
+    :param hidden_size: size of the stored recurrent hidden state (0 = none).
     :param n_steps: length of the returns (1: the one-step TD target of Eq. 3). With ``n > 1`` a sample sums the
         discounted rewards of up to ``n`` steps of the same episode and bootstraps from the observation after them
-        (shorter at an episode end or at the newest entry); ``gamma`` is the discount of those sums.
-    :param gamma: discount used for n-step sums (SACHA passes its own).
+        (shorter at an episode end or at the newest entry).
+    :param gamma: discount of the n-step sums (SACHA passes its own).
     """
 
     def __init__(
@@ -167,8 +150,8 @@ class MultiAgentReplayBuffer(BaseBuffer):
     @property
     def nbytes(self) -> int:
         """Bytes held by the buffer."""
-        arrays = (self.actions, self.rewards, self.dones, self.timeouts, self.hidden)
-        return self.observations.nbytes + self.next_observations.nbytes + sum(a.nbytes for a in arrays)
+        steps = sum(getattr(self, name).nbytes for name in self._STEP_ARRAYS)
+        return self.observations.nbytes + self.next_observations.nbytes + steps
 
     @property
     def bytes_per_transition(self) -> float:
@@ -238,7 +221,7 @@ class MultiAgentReplayBuffer(BaseBuffer):
         )
 
     def _n_step(self, steps: np.ndarray) -> tuple[np.ndarray, ...]:
-        """n-step sums for every row of ``steps``: returns, last entry used, terminated, gamma^m, next memory state."""
+        """n-step sums for every row of ``steps``: returns, last entry used, terminated, gamma^m, next hidden state."""
         size, n, rows = self.buffer_size, self.n_steps, np.arange(self.n_envs)
         # entries written after each sampled one, up to the write head (the newest entry is pos - 1)
         available = (self.pos - steps) % size if self.full else self.pos - steps
@@ -255,7 +238,7 @@ class MultiAgentReplayBuffer(BaseBuffer):
         last = index[np.arange(len(steps))[:, None], length - 1]  # (S, rows) entry of the bootstrap transition
         terminated = self.dones[last, rows] & ~self.timeouts[last, rows]
         discounts = (self.gamma ** length).astype(np.float32)
-        # memory before the next observation: stored with the entry after the last one when the episode goes on
+        # hidden state before the next observation: stored with the entry after the last one when the episode goes on
         # there; at an episode end (only a truncation matters) or at the newest entry, the last entry's own state
         after = (last + 1) % size
         continues = ~self.dones[last, rows] & (length < available[:, None])

@@ -7,7 +7,10 @@ from torch import nn
 
 
 class ResidualBlock(nn.Module):
-    """Two 3x3 convolutions with a skip connection (the authors' encoder uses three of these at 128 channels)."""
+    """Two 3x3 convolutions with a skip connection (the authors' encoder uses three of these at 128 channels).
+
+    :param channels: input, inner and output channels.
+    """
 
     def __init__(self, channels: int) -> None:
         super().__init__()
@@ -86,7 +89,12 @@ def observation_graph(position: th.Tensor, group: th.Tensor, radius: int) -> th.
 
 
 class GraphConvolution(nn.Module):
-    """Eq. 2: H^(l+1) = sigma(D~^-1/2 A~ D~^-1/2 H^(l) W^(l)), stacked ``num_layers`` times (SACHA(C): two)."""
+    """Eq. 2: H^(l+1) = sigma(D~^-1/2 A~ D~^-1/2 H^(l) W^(l)), stacked ``num_layers`` times (SACHA(C): two).
+
+    :param features_dim: size of the node features, in and out of every layer.
+    :param num_layers: graph convolution layers.
+    :param activation: sigma, the activation class of every layer.
+    """
 
     def __init__(self, features_dim: int, num_layers: int = 2, activation: type[nn.Module] = nn.Sigmoid) -> None:
         super().__init__()
@@ -96,7 +104,6 @@ class GraphConvolution(nn.Module):
     def forward(self, features: th.Tensor, adjacency: th.Tensor) -> th.Tensor:
         """features (N, D), adjacency (N, N) without self loops -> (N, D)."""
         propagation = normalized_adjacency(adjacency)
-        hidden = features
         for weight in self.weights:
-            hidden = self.activation(propagation @ weight(hidden))
-        return hidden
+            features = self.activation(propagation @ weight(features))
+        return features

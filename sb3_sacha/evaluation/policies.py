@@ -19,6 +19,7 @@ from gymnasium import spaces
 
 from sb3_sacha.baselines import BASELINES, make_baseline
 from sb3_sacha.baselines.shield import Predictor, ProbabilityFunction, ShieldedPolicy
+from sb3_sacha.common.type_aliases import row_observation
 from sb3_sacha.envs.config import N_ACTIONS, STAY
 from sb3_sacha.envs.vec_env import row_observation_space
 from sb3_sacha.pretrained import PRETRAINED, pretrained_path
@@ -56,9 +57,10 @@ def sacha_action_probabilities(
     state: np.ndarray | None = None,
     episode_start: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray | None]:
-    """(rows, 5) action probabilities of a SACHA policy and its next memory, as :meth:`SACHAPolicy.predict` builds them.
+    """(rows, 5) action probabilities of a SACHA policy and its next hidden state, as :meth:`SACHAPolicy.predict`
+    builds them.
 
-    The memory ``state`` (rows, H) is zeroed where ``episode_start`` is set, and starts at zero when None.
+    The hidden state ``state`` (rows, H) is zeroed where ``episode_start`` is set, and starts at zero when None.
     """
     logits, next_state = policy.action_logits(observation, state, episode_start)
     return logits.softmax(dim=-1).cpu().numpy().astype(np.float64), next_state
@@ -125,17 +127,16 @@ def load_model(path: Path, trusted: bool = False) -> Any:
 
 
 def pomapf_row_observation(obs: dict[str, np.ndarray], positions: np.ndarray) -> dict[str, np.ndarray]:
-    """A POMAPFEnv observation in the AgentVecEnv row layout of its single instance (rows = agents)."""
-    n = len(obs["fov"])
-    return {**obs, "neighbor_rows": obs["neighbors"], "group": np.zeros((n, 1), dtype=np.int64),
-            "position": np.asarray(positions, dtype=np.int64)}
+    """A POMAPFEnv observation in the AgentVecEnv row layout of its single instance (rows = agents), with the agents'
+    cells ``positions`` (:func:`~sb3_sacha.common.type_aliases.row_observation`, which SACHA's policy uses too)."""
+    return row_observation(obs, positions)
 
 
 class ActiveRowsModel:
     """A model's ``predict`` on the rows of ``active`` only (whole instances); other rows stay (action 4).
 
     Neighbour rows and groups are renumbered within the subset, so a communication policy sees whole instances
-    as before; the memory ``state`` of the inactive rows is kept unchanged. ``action_probabilities`` (what the
+    as before; the hidden state ``state`` of the inactive rows is kept unchanged. ``action_probabilities`` (what the
     CS-PIBT shield asks for) is filtered the same way, inactive rows getting a certain stay.
     """
 
@@ -147,11 +148,10 @@ class ActiveRowsModel:
         keep = np.flatnonzero(self.active)
         local = np.full(len(observation["fov"]), -1, dtype=np.int64)
         local[keep] = np.arange(len(keep))
-        sub = {key: value[keep] for key, value in observation.items()}
-        if "neighbor_rows" in sub:
-            neighbors = sub["neighbor_rows"]
-            sub["neighbor_rows"] = np.where(neighbors >= 0, local[np.clip(neighbors, 0, None)], -1)
-            sub["group"] = local[sub["group"]]
+        sub = {key: np.asarray(value)[keep] for key, value in row_observation(observation).items()}
+        neighbors = sub["neighbor_rows"]
+        sub["neighbor_rows"] = np.where(neighbors >= 0, local[np.clip(neighbors, 0, None)], -1)
+        sub["group"] = local[sub["group"]]
         sub_state = None if state is None else np.asarray(state)[keep]
         sub_start = None if episode_start is None else np.asarray(episode_start)[keep]
         return keep, (sub, sub_state, sub_start)
@@ -182,7 +182,7 @@ class ActiveRowsModel:
 
     def action_probabilities(self, observation: dict[str, np.ndarray], state: np.ndarray | None = None,
                              episode_start: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
-        """(rows, 5) action probabilities of the model (a SACHA model's actor) and its next memory."""
+        """(rows, 5) action probabilities of the model (a SACHA model's actor) and its next hidden state."""
         if self._all_active():
             return sacha_action_probabilities(self.model.policy, observation, state, episode_start)
         rows = len(observation["fov"])

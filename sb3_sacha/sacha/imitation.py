@@ -5,7 +5,7 @@ al., AISTATS 2011): at every vector step the expert (a privileged planner such a
 environment) labels every agent row; each row then executes the expert's action with probability ``beta`` and
 the learner's own action otherwise, ``beta`` annealed linearly from ``beta_start`` to ``beta_end``. Labels are
 always the expert's. The labelled steps are aggregated in a :class:`~sb3_sacha.common.buffers.MultiAgentReplayBuffer`
-(whole vector steps with the learner's GRU memory), from which ``gradient_steps`` minibatches are drawn per step.
+(whole vector steps with the learner's hidden state), from which ``gradient_steps`` minibatches are drawn per step.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from torch.nn import functional as F
 
 from sb3_sacha.common.buffers import MultiAgentReplayBuffer
+from sb3_sacha.common.validation import check_choice, check_positive_int
 
 if TYPE_CHECKING:
     from sb3_sacha.sacha.sacha import SACHA
@@ -28,6 +29,8 @@ __all__ = ["EXPERTS", "DAggerSettings", "Expert", "behaviour_clone", "make_exper
 #: the named experts ``SACHA.pretrain`` accepts
 EXPERTS = ("pibt", "greedy")
 LEARNER_ACTIONS = ("sample", "argmax")
+#: the ``pretrain/`` logger keys average the last LOG_WINDOW values
+LOG_WINDOW = 200
 
 
 class Expert(Protocol):
@@ -38,7 +41,12 @@ class Expert(Protocol):
 
 
 def make_expert(expert: str | Expert, env: Any, seed: int | None) -> Expert:
-    """The expert named ``expert`` (:data:`EXPERTS`) bound to ``env``, or ``expert`` itself if it has ``predict``."""
+    """The expert named ``expert`` (:data:`EXPERTS`) bound to ``env``, or ``expert`` itself if it has ``predict``.
+
+    :param expert: a name of :data:`EXPERTS` or an object with an SB3-style ``predict``.
+    :param env: the AgentVecEnv a named expert is bound to.
+    :param seed: the seed of a named expert's tie-breaking.
+    """
     if not isinstance(expert, str):
         if not callable(getattr(expert, "predict", None)):
             raise TypeError(f"expert must be one of {EXPERTS} or have a predict method, got {type(expert).__name__}")
@@ -59,12 +67,6 @@ def _fraction(name: str, value: float) -> float:
     if not 0.0 <= value <= 1.0:
         raise ValueError(f"{name} must lie in [0, 1], got {value!r}")
     return value
-
-
-def _positive(name: str, value: int) -> int:
-    if isinstance(value, bool) or int(value) != value or value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)
 
 
 @dataclass(frozen=True)
@@ -91,13 +93,12 @@ class DAggerSettings:
     def __post_init__(self) -> None:
         _fraction("beta_start", self.beta_start)
         _fraction("beta_end", self.beta_end)
-        _positive("batch_size", self.batch_size)
-        _positive("gradient_steps", self.gradient_steps)
-        _positive("buffer_size", self.buffer_size)
+        check_positive_int("batch_size", self.batch_size)
+        check_positive_int("gradient_steps", self.gradient_steps)
+        check_positive_int("buffer_size", self.buffer_size)
         if not float(self.learning_rate) > 0.0 or not np.isfinite(self.learning_rate):
             raise ValueError(f"learning_rate must be a positive number, got {self.learning_rate!r}")
-        if self.learner_actions not in LEARNER_ACTIONS:
-            raise ValueError(f"learner_actions must be one of {LEARNER_ACTIONS}, got {self.learner_actions!r}")
+        check_choice("learner_actions", self.learner_actions, LEARNER_ACTIONS)
 
     def beta(self, progress: float) -> float:
         """The expert's share at ``progress`` in [0, 1] of the schedule."""
@@ -186,12 +187,11 @@ class _Cloner:
         logger = getattr(self.model, "_logger", None)
         if logger is None:
             return
-        window = 200
         logger.record("pretrain/beta", beta)
         logger.record("pretrain/timesteps", self.model.pretrain_timesteps)
         for key in ("loss", "accuracy", "success"):
             if history[key]:
-                del history[key][:-window]
+                del history[key][:-LOG_WINDOW]
                 logger.record(f"pretrain/{key}", float(np.mean(history[key])))
 
 
@@ -199,14 +199,19 @@ def behaviour_clone(model: SACHA, total_timesteps: int, expert: str | Expert = "
                     callback: BaseCallback | None = None, schedule_timesteps: int | None = None) -> DAggerSettings:
     """Run DAgger on ``model``'s environment for ``total_timesteps`` agent-steps (see the module docstring).
 
+    :param model: the SACHA model whose actor learns; its ``pretrain_timesteps`` counts the agent-steps.
+    :param total_timesteps: agent-steps of this call.
+    :param expert: a name of :data:`EXPERTS` or an object with an SB3-style ``predict`` bound to the environment.
+    :param settings: the :class:`DAggerSettings` (its defaults when None).
+    :param callback: an SB3 callback, called once per vector step.
     :param schedule_timesteps: agent-steps over which ``beta`` anneals (counted from the first pretraining of the
         model, so that a run resumed from a checkpoint continues the same schedule); ``total_timesteps`` by default.
     :return: the settings used.
     """
     settings = settings or DAggerSettings()
-    total_timesteps = _positive("total_timesteps", total_timesteps)
+    total_timesteps = check_positive_int("total_timesteps", total_timesteps)
     if schedule_timesteps is not None:
-        model.pretrain_total = _positive("schedule_timesteps", schedule_timesteps)
+        model.pretrain_total = check_positive_int("schedule_timesteps", schedule_timesteps)
     elif model.pretrain_total <= model.pretrain_timesteps:
         model.pretrain_total = model.pretrain_timesteps + total_timesteps
     cloner = _Cloner(model, expert, settings, total_timesteps)
@@ -215,6 +220,6 @@ def behaviour_clone(model: SACHA, total_timesteps: int, expert: str | Expert = "
     if callback is not None:
         callback.init_callback(model)  # type: ignore[arg-type]
     cloner.run(callback)
-    model._last_obs = None  # the next learn() resets the environment and the memory
+    model._last_obs = None  # the next learn() resets the environment and the hidden state
     model._last_hidden = None
     return settings

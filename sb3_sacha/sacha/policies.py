@@ -15,8 +15,9 @@ from stable_baselines3.common.type_aliases import Schedule
 from torch import nn
 from torch.nn import functional as F
 
-from sb3_sacha.common.buffers import MultiAgentObservation
 from sb3_sacha.common.layers import GraphConvolution, SlotAttention, SlotEncoder, observation_graph
+from sb3_sacha.common.type_aliases import POMAPF_KEYS, ROW_KEYS, MultiAgentObservation, to_observation
+from sb3_sacha.common.validation import check_choice
 from sb3_sacha.envs.config import N_ACTIONS
 
 #: Named size presets: ``"cpu"`` (the default, sized for a 2-core CPU) and ``"paper"`` (the authors' widths).
@@ -24,30 +25,6 @@ PRESETS: dict[str, dict[str, Any]] = {
     "cpu": {"channels": 32, "residual_blocks": 0, "features_dim": 128, "num_heads": 2},
     "paper": {"channels": 128, "residual_blocks": 3, "features_dim": 256, "num_heads": 2},
 }
-
-
-def to_observation(obs: dict[str, np.ndarray] | dict[str, th.Tensor], device: th.device) -> MultiAgentObservation:
-    """Rows of an AgentVecEnv observation (or one POMAPFEnv observation) as tensors."""
-
-    def tensor(value: Any, dtype: th.dtype) -> th.Tensor:
-        return th.as_tensor(np.asarray(value) if not isinstance(value, th.Tensor) else value, device=device).to(dtype)
-
-    fov = tensor(obs["fov"], th.float32)
-    rows = fov.shape[0]
-    if "neighbor_rows" in obs:
-        neighbor_rows = tensor(obs["neighbor_rows"], th.long)
-        group = tensor(obs["group"], th.long).reshape(-1)
-        position = tensor(obs["position"], th.long)
-    else:  # a single POMAPFEnv instance: its agent indices are the rows
-        neighbor_rows = tensor(obs["neighbors"], th.long)
-        group = th.zeros(rows, dtype=th.long, device=device)
-        position = th.full((rows, 2), -1, dtype=th.long, device=device)
-    return MultiAgentObservation(fov, (neighbor_rows >= 0).float(), neighbor_rows, group, position)
-
-
-#: keys of the two observation layouts ``predict`` takes: an AgentVecEnv row batch, or one POMAPFEnv observation
-ROW_KEYS = ("fov", "neighbor_rows", "group", "position")
-POMAPF_KEYS = ("fov", "neighbors")
 
 
 def _shape(value: Any) -> tuple[int, ...] | None:
@@ -75,9 +52,9 @@ def check_observation(observation: Any, fov_shape: tuple[int, ...], state: Any, 
     :param observation: an AgentVecEnv observation (``fov`` (rows, K, 3, L, L), ``neighbor_rows`` (rows, K), ``group``
         (rows, 1), ``position`` (rows, 2)) or a POMAPFEnv one (``fov`` (n, K, 3, L, L), ``neighbors`` (n, K)).
     :param fov_shape: the policy's (K, 3, L, L).
-    :param state: None or the (rows, hidden_size) memory returned by the previous call.
+    :param state: None or the (rows, hidden_size) hidden state returned by the previous call.
     :param episode_start: None or (rows,) booleans.
-    :param hidden_size: the memory size (0: no memory, ``state`` is ignored).
+    :param hidden_size: the size of the hidden state (0: no memory, ``state`` is ignored).
     :param deterministic: a bool or (rows,) booleans.
     """
     if not isinstance(observation, Mapping):
@@ -90,7 +67,7 @@ def check_observation(observation: Any, fov_shape: tuple[int, ...], state: Any, 
                          f"(an AgentVecEnv observation) or {', '.join(POMAPF_KEYS)} (a POMAPFEnv observation)")
     rows = _check_fov(observation["fov"], fov_shape)
     _check_indices(observation, layout, rows, fov_shape[0])
-    _check_memory_and_flags(state, episode_start, deterministic, rows, hidden_size)
+    _check_state_and_flags(state, episode_start, deterministic, rows, hidden_size)
 
 
 def _check_fov(fov: Any, fov_shape: tuple[int, ...]) -> int:
@@ -133,7 +110,7 @@ def _check_indices(observation: Mapping, layout: tuple[str, ...], rows: int, K: 
                              f"[{low}, {high}] for {rows} rows")
 
 
-def _check_memory_and_flags(state: Any, episode_start: Any, deterministic: Any, rows: int, hidden_size: int) -> None:
+def _check_state_and_flags(state: Any, episode_start: Any, deterministic: Any, rows: int, hidden_size: int) -> None:
     if hidden_size and state is not None:
         got = _shape(state) or np.shape(state)
         if tuple(got) != (rows, hidden_size):
@@ -150,7 +127,7 @@ def _check_memory_and_flags(state: Any, episode_start: Any, deterministic: Any, 
 
 
 #: how the actor's GRU memory is laid out: ``"every_slot"`` (the paper: a GRU after the encoder of every slot, one
-#: memory per (agent, slot) that follows the neighbour occupying the slot) or ``"own_slot"`` (one memory per agent)
+#: hidden state per (agent, slot) that follows the neighbour occupying the slot) or ``"own_slot"`` (one per agent)
 SLOT_MEMORIES = ("every_slot", "own_slot")
 
 
@@ -161,37 +138,38 @@ def slot_identities(obs: MultiAgentObservation) -> th.Tensor:
     return offsets * (obs.neighbor_rows >= 0).float()
 
 
-def align_slot_memory(memory: th.Tensor, previous: th.Tensor, current: th.Tensor, slot_mask: th.Tensor) -> th.Tensor:
-    """Move each slot's memory to the slot its neighbour occupies now.
+def align_slot_memory(slot_hidden: th.Tensor, previous: th.Tensor, current: th.Tensor, slot_mask: th.Tensor) -> th.Tensor:
+    """Move each slot's hidden state to the slot its neighbour occupies now.
 
-    :param memory: (B, K, D) per-slot memory after the previous observation (zero in empty slots).
+    :param slot_hidden: (B, K, D) per-slot hidden states after the previous observation (zero in empty slots).
     :param previous: (B, K) slot identities of the previous observation (:func:`slot_identities`).
     :param current: (B, K) slot identities of the current observation.
     :param slot_mask: (B, K) 1 where the current slot holds an agent.
-    :return: (B, K, D): slot k carries the memory of the neighbour now in slot k, zero for a newcomer and empty slots.
+    :return: (B, K, D): slot k carries the hidden state of the neighbour now in slot k, zero for a newcomer and for
+        empty slots.
     """
     match = (current.unsqueeze(-1) == previous.unsqueeze(1)).float() * slot_mask.unsqueeze(-1)
-    return th.bmm(match, memory)
+    return th.bmm(match, slot_hidden)
 
 
 class HeuristicAttentionExtractor(BaseFeaturesExtractor):
     """The actor's observation encoder: shared conv encoder per slot, GRU memory, masked multi-head attention.
 
     ``o_i`` is the sum of the attended slot features (Section IV-C). With ``slot_memory="every_slot"`` (the paper's
-    "convolutional layers followed by a GRU" for every slot) each (agent, slot) pair has a memory that follows the
-    neighbour occupying the slot from step to step (a neighbour that enters the field of view starts from zero);
-    with ``"own_slot"`` the GRU runs on the agent's own slot only. The memory persists across steps (passed in and
-    out explicitly, see :attr:`hidden_size`) and resets at episode start.
+    "convolutional layers followed by a GRU" for every slot) each (agent, slot) pair has a hidden state that follows
+    the neighbour occupying the slot from step to step (a neighbour that enters the field of view starts from zero);
+    with ``"own_slot"`` the GRU runs on the agent's own slot only. The hidden state persists across steps (passed in
+    and out explicitly, see :attr:`hidden_size`) and resets at episode start.
 
     :param observation_space: the AgentVecEnv row space (a Dict with ``fov`` of shape (K, 3, L, L)).
-    :param features_dim: size of slot encodings, memory and ``o_i``.
+    :param features_dim: size of the slot encodings, of the GRU's hidden state and of ``o_i``.
     :param channels: convolution width.
     :param residual_blocks: residual blocks (0 = plain two-layer stack).
     :param num_heads: attention heads.
-    :param memory: use the GRU memory.
-    :param attention_residual: residual connection and LayerNorm around the attention (not in the paper, kept by
-        default because learning needs it, docs/algorithm.md; see :class:`~sb3_sacha.common.layers.SlotAttention`);
-        the critic follows the actor's setting.
+    :param memory: use the GRU memory (the module ``memory``); without it the policy keeps no hidden state.
+    :param attention_residual: residual connection and LayerNorm around the attention (not in the paper,
+        docs/algorithm.md; see :class:`~sb3_sacha.common.layers.SlotAttention`); the critic follows the actor's
+        setting.
     :param slot_memory: one of :data:`SLOT_MEMORIES`.
     """
 
@@ -206,8 +184,7 @@ class HeuristicAttentionExtractor(BaseFeaturesExtractor):
         attention_residual: bool = True,
         slot_memory: str = "own_slot",
     ) -> None:
-        if slot_memory not in SLOT_MEMORIES:
-            raise ValueError(f"slot_memory must be one of {SLOT_MEMORIES}, got {slot_memory!r}")
+        check_choice("slot_memory", slot_memory, SLOT_MEMORIES)
         super().__init__(observation_space, features_dim)
         side = observation_space["fov"].shape[-1]
         self.slots = int(observation_space["fov"].shape[0])
@@ -218,44 +195,55 @@ class HeuristicAttentionExtractor(BaseFeaturesExtractor):
 
     @property
     def hidden_size(self) -> int:
-        """Size of one row's memory state: D (``own_slot``), or K x D slot memories and the K slot identities they
-        were computed for (``every_slot``); 0 without memory."""
+        """Size of one row's hidden state: D (``own_slot``), or the K x D slot hidden states and the K slot identities
+        they were computed for (``every_slot``); 0 without memory."""
         if self.memory is None:
             return 0
         return self.features_dim if self.slot_memory == "own_slot" else self.slots * (self.features_dim + 1)
 
-    def agent_memory(self, state: th.Tensor) -> th.Tensor:
-        """(B, D): the memory of the agent's own slot in a (B, hidden_size) state."""
-        return state[:, : self.features_dim]
+    def own_hidden(self, hidden: th.Tensor) -> th.Tensor:
+        """(B, D): the hidden state of the agent's own slot in a (B, hidden_size) hidden state."""
+        return hidden[:, : self.features_dim]
 
     def forward_memory(self, obs: MultiAgentObservation, hidden: th.Tensor | None) -> tuple[th.Tensor, th.Tensor | None]:
-        """Return ``o_i`` (B, D) and the next memory state (B, hidden_size) (None without memory)."""
+        """Return ``o_i`` (B, D) and the next hidden state (B, hidden_size) (None without memory)."""
         tokens = self.encoder(obs.fov)
         next_hidden = None
         if self.memory is not None and self.slot_memory == "own_slot":
-            if hidden is None:
-                hidden = tokens.new_zeros(tokens.shape[0], self.features_dim)
-            next_hidden = self.memory(tokens[:, 0], hidden)
-            tokens = th.cat([next_hidden.unsqueeze(1), tokens[:, 1:]], dim=1)
+            tokens, next_hidden = self._own_slot_step(tokens, hidden)
         elif self.memory is not None:
-            rows, slots, dim = tokens.shape
-            identity = slot_identities(obs)
-            previous = tokens.new_zeros(rows, slots, dim)
-            if hidden is not None:
-                previous = align_slot_memory(hidden[:, : slots * dim].reshape(rows, slots, dim), hidden[:, slots * dim:],
-                                             identity, obs.slot_mask)
-            memory = self.memory(tokens.reshape(rows * slots, dim), previous.reshape(rows * slots, dim))
-            tokens = memory.reshape(rows, slots, dim) * obs.slot_mask.unsqueeze(-1)
-            next_hidden = th.cat([tokens.reshape(rows, slots * dim), identity], dim=1)
+            tokens, next_hidden = self._every_slot_step(obs, tokens, hidden)
         return self.attention(tokens, obs.slot_mask), next_hidden
 
+    def _own_slot_step(self, tokens: th.Tensor, hidden: th.Tensor | None) -> tuple[th.Tensor, th.Tensor]:
+        """The GRU on slot 0: (tokens with slot 0 replaced by its new hidden state, the new hidden state)."""
+        if hidden is None:
+            hidden = tokens.new_zeros(tokens.shape[0], self.features_dim)
+        next_hidden = self.memory(tokens[:, 0], hidden)  # type: ignore[misc]
+        return th.cat([next_hidden.unsqueeze(1), tokens[:, 1:]], dim=1), next_hidden
+
+    def _every_slot_step(self, obs: MultiAgentObservation, tokens: th.Tensor,
+                         hidden: th.Tensor | None) -> tuple[th.Tensor, th.Tensor]:
+        """The GRU on every slot, each from the hidden state of the neighbour now in it: (the new per-slot hidden
+        states as tokens, the next hidden state: those states and the slot identities)."""
+        rows, slots, dim = tokens.shape
+        identity = slot_identities(obs)
+        previous = tokens.new_zeros(rows, slots, dim)
+        if hidden is not None:
+            previous = align_slot_memory(hidden[:, : slots * dim].reshape(rows, slots, dim), hidden[:, slots * dim:],
+                                         identity, obs.slot_mask)
+        slot_hidden = self.memory(tokens.reshape(rows * slots, dim), previous.reshape(rows * slots, dim))  # type: ignore[misc]
+        tokens = slot_hidden.reshape(rows, slots, dim) * obs.slot_mask.unsqueeze(-1)
+        return tokens, th.cat([tokens.reshape(rows, slots * dim), identity], dim=1)
+
     def forward(self, observations: dict[str, th.Tensor]) -> th.Tensor:  # type: ignore[override]
-        """SB3 entry point (no memory carried): features of the rows in ``observations``."""
+        """SB3 entry point (no hidden state carried): features of the rows in ``observations``."""
         return self.forward_memory(to_observation(observations, observations["fov"].device), None)[0]
 
 
-def mlp(in_dim: int, hidden: int, out_dim: int) -> nn.Sequential:
-    return nn.Sequential(nn.Linear(in_dim, hidden), nn.ReLU(), nn.Linear(hidden, out_dim))
+def mlp(in_dim: int, width: int, out_dim: int) -> nn.Sequential:
+    """Two linear layers with a ReLU between them."""
+    return nn.Sequential(nn.Linear(in_dim, width), nn.ReLU(), nn.Linear(width, out_dim))
 
 
 #: what the SACHA(C) decoder reads: ``"both"`` (o_i and its GCN output ô_i side by side) or ``"communicated"`` (ô_i)
@@ -268,14 +256,17 @@ CRITIC_OBSERVATIONS = ("own_window", "members")
 class SACHAActor(nn.Module):
     """Policy network: features extractor, optional GCN communication (Eq. 2), decoder to 5 action logits.
 
+    :param extractor: the observation encoder (it holds the GRU memory).
+    :param communication: add the GCN communication module (SACHA(C)).
+    :param gcn_layers: graph convolution layers of the communication module.
+    :param gcn_activation: activation of each graph convolution layer.
     :param decoder_input: one of :data:`DECODER_INPUTS` (with communication only).
     """
 
     def __init__(self, extractor: HeuristicAttentionExtractor, communication: bool = False, gcn_layers: int = 2,
                  gcn_activation: type[nn.Module] = nn.Sigmoid, decoder_input: str = "both") -> None:
         super().__init__()
-        if decoder_input not in DECODER_INPUTS:
-            raise ValueError(f"decoder_input must be one of {DECODER_INPUTS}, got {decoder_input!r}")
+        check_choice("decoder_input", decoder_input, DECODER_INPUTS)
         self.extractor = extractor
         dim = extractor.features_dim
         self.radius = extractor._observation_space["fov"].shape[-1] // 2
@@ -285,7 +276,7 @@ class SACHAActor(nn.Module):
         self.decoder = mlp(2 * dim if both else dim, dim, N_ACTIONS)
 
     def forward(self, obs: MultiAgentObservation, hidden: th.Tensor | None) -> tuple[th.Tensor, th.Tensor | None]:
-        """Return action logits (B, 5) and the next memory state."""
+        """Return action logits (B, 5) and the next hidden state."""
         features, next_hidden = self.extractor.forward_memory(obs, hidden)
         if self.communication is not None:
             if bool((obs.position < 0).any()):
@@ -304,14 +295,24 @@ class AgentCentredCritic(nn.Module):
     members carry their one-hot actions; multi-head attention combines them and the decoder outputs one Q-value
     per own action, so the counterfactual baseline (Eq. 6) costs one forward pass. ``n_critics`` heads (twin
     critics) share the slot encoder.
+
+    :param fov_size: L, the side of the field of view.
+    :param features_dim: size of the slot encodings and tokens.
+    :param channels: convolution width of the slot encoder.
+    :param residual_blocks: residual blocks of the slot encoder.
+    :param num_heads: attention heads.
+    :param n_critics: number of Q heads (2: twin critics, the minimum is taken).
+    :param shared_encoder: a slot encoder to use (detached) instead of an own one: the actor's.
+    :param own_hidden_size: size of the agent's own actor hidden state the critic reads (``critic_memory``); 0: none.
+    :param attention_residual: residual connection and LayerNorm around the attention.
+    :param observation: one of :data:`CRITIC_OBSERVATIONS`.
     """
 
     def __init__(self, fov_size: int, features_dim: int = 128, channels: int = 32, residual_blocks: int = 0,
                  num_heads: int = 2, n_critics: int = 2, shared_encoder: SlotEncoder | None = None,
-                 memory_size: int = 0, attention_residual: bool = True, observation: str = "own_window") -> None:
+                 own_hidden_size: int = 0, attention_residual: bool = True, observation: str = "own_window") -> None:
         super().__init__()
-        if observation not in CRITIC_OBSERVATIONS:
-            raise ValueError(f"critic_observation must be one of {CRITIC_OBSERVATIONS}, got {observation!r}")
+        check_choice("critic_observation", observation, CRITIC_OBSERVATIONS)
         self.observation = observation
         # a shared encoder (the actor's) is used detached and kept out of this module's parameters
         self._shared_encoder = (shared_encoder,) if shared_encoder is not None else None
@@ -320,13 +321,23 @@ class AgentCentredCritic(nn.Module):
         self.action_tokens = nn.ModuleList(nn.Linear(features_dim + N_ACTIONS, features_dim) for _ in range(n_critics))
         self.attentions = nn.ModuleList(SlotAttention(features_dim, num_heads, attention_residual) for _ in range(n_critics))
         self.decoders = nn.ModuleList(mlp(features_dim, features_dim, N_ACTIONS) for _ in range(n_critics))
-        # the agent's own actor memory (its observation history), added to its own token (critic_memory option)
-        self.memory = nn.Linear(memory_size, features_dim) if memory_size else None
+        # the agent's own actor hidden state, added to its own token (critic_memory); registered last, where the
+        # optimizer's saved state expects its parameters
+        self.hidden_projection = nn.Linear(own_hidden_size, features_dim) if own_hidden_size else None
 
-    def forward(self, obs: MultiAgentObservation, neighbor_actions: th.Tensor, memory: th.Tensor | None = None) -> th.Tensor:
+    def _load_from_state_dict(self, state_dict: dict[str, Any], prefix: str, *args: Any, **kwargs: Any) -> None:
+        """Load ``hidden_projection``'s weights also from their former key ``memory`` (see the changelog)."""
+        for name in ("weight", "bias"):
+            if f"{prefix}memory.{name}" in state_dict:
+                state_dict[f"{prefix}hidden_projection.{name}"] = state_dict.pop(f"{prefix}memory.{name}")
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+
+    def forward(self, obs: MultiAgentObservation, neighbor_actions: th.Tensor,
+                own_hidden: th.Tensor | None = None) -> th.Tensor:
         """neighbor_actions (B, K, 5) one-hot (zero for slot 0 and empty slots) -> (n_critics, B, 5).
 
-        ``memory`` (B, D): the agent's own actor memory after this observation, needed when the critic reads it.
+        ``own_hidden`` (B, D): the agent's own actor hidden state after this observation, needed when the critic
+        reads it (``critic_memory``).
         """
         fov = obs.fov
         if self.observation == "members":  # member k's own map (slot 0 of its row), all members' rows in the batch
@@ -336,10 +347,10 @@ class AgentCentredCritic(nn.Module):
                 encoded = self._shared_encoder[0](fov)
         else:
             encoded = self.encoder(fov)
-        if self.memory is not None:
-            if memory is None:
-                raise ValueError("this critic reads the agent's memory: pass memory=")
-            own = encoded[:, :1] + self.memory(memory.detach()).unsqueeze(1)
+        if self.hidden_projection is not None:
+            if own_hidden is None:
+                raise ValueError("this critic reads the agent's own hidden state (critic_memory): pass own_hidden=")
+            own = encoded[:, :1] + self.hidden_projection(own_hidden.detach()).unsqueeze(1)
             encoded = th.cat([own, encoded[:, 1:]], dim=1)
         tokens = th.cat([encoded, neighbor_actions], dim=-1)
         return th.stack([
@@ -356,9 +367,10 @@ def neighbor_action_onehot(actions: th.Tensor, obs: MultiAgentObservation) -> th
     return onehot
 
 
-#: the policy options whose defaults follow the paper, with their values today and in models saved before a model
-#: recorded them (its ``policy_kwargs`` lacking them): :func:`with_architecture` writes them out explicitly
+#: the architecture options a model file records (:func:`with_architecture` writes them out explicitly), with their
+#: defaults
 ARCHITECTURE = {"target_actor": True, "attention_residual": True, "slot_memory": "own_slot"}
+#: the values of those options for a model file whose ``policy_kwargs`` lack them
 LEGACY_ARCHITECTURE = {"target_actor": False, "attention_residual": True, "slot_memory": "own_slot"}
 EXTRACTOR_OPTIONS = ("attention_residual", "slot_memory")
 
@@ -366,8 +378,11 @@ EXTRACTOR_OPTIONS = ("attention_residual", "slot_memory")
 def with_architecture(policy_kwargs: Mapping[str, Any] | None, values: Mapping[str, Any] = ARCHITECTURE) -> dict[str, Any]:
     """``policy_kwargs`` with each option of :data:`ARCHITECTURE` it leaves unset set to its value in ``values``.
 
-    SACHA saves the result, so a model file says which architecture it has even after a default changes; a file
-    saved before that (without the keys) is completed with :data:`LEGACY_ARCHITECTURE` when loaded.
+    SACHA saves the result, so a model file says which architecture it has even when a default changes; a file
+    without the keys is completed with :data:`LEGACY_ARCHITECTURE` when loaded.
+
+    :param policy_kwargs: the policy keyword arguments given (None: none).
+    :param values: the value of each option of :data:`ARCHITECTURE` left unset.
     """
     kwargs = dict(policy_kwargs or {})
     kwargs.setdefault("target_actor", values["target_actor"])
@@ -381,16 +396,31 @@ def with_architecture(policy_kwargs: Mapping[str, Any] | None, values: Mapping[s
 
 
 class SACHAPolicy(BasePolicy):
-    """Actor, twin agent-centred critics and their Polyak target; ``predict`` carries the GRU memory in ``state``.
+    """Actor, twin agent-centred critics and their Polyak target (Section IV-C/D).
 
-    :param preset: ``"cpu"`` (default) or ``"paper"`` sizes; explicit ``features_extractor_kwargs`` override it.
+    ``predict`` carries the actor's recurrent hidden state in SB3's ``state`` argument: (rows, :attr:`hidden_size`).
+
+    :param observation_space: the AgentVecEnv row observation space (a Dict with ``fov`` of shape (K, 3, L, L)).
+    :param action_space: the five moves (``Discrete(5)``).
+    :param lr_schedule: learning rate schedule (the optimizers start at ``lr_schedule(1)``).
+    :param preset: size preset, one of :data:`PRESETS` (``"cpu"`` by default); explicit ``features_extractor_kwargs``
+        override it.
+    :param features_extractor_class: the actor's observation encoder (:class:`HeuristicAttentionExtractor`).
+    :param features_extractor_kwargs: keyword arguments of the features extractor.
+    :param n_critics: number of Q heads of the critic (2: twin critics).
     :param communication: add the GCN communication module (SACHA(C)).
+    :param gcn_layers: graph convolution layers of the communication module.
+    :param gcn_activation: activation of each graph convolution layer.
     :param share_features_extractor: give the critic the actor's slot encoder (detached) instead of its own.
     :param target_actor: keep a Polyak-averaged copy of the actor (the paper's θ̄) for the TD target of Eq. 3.
-    :param critic_memory: the critic also reads the agent's own actor memory (its observation history, detached).
-    :param critic_observation: what the critic encodes of each subgroup member (:data:`CRITIC_OBSERVATIONS`).
-    :param decoder_input: what the SACHA(C) decoder reads (:data:`DECODER_INPUTS`).
+    :param critic_memory: the critic also reads the agent's own actor hidden state (its observation history,
+        detached).
+    :param critic_observation: what the critic encodes of each subgroup member, one of :data:`CRITIC_OBSERVATIONS`.
+    :param decoder_input: what the SACHA(C) decoder reads, one of :data:`DECODER_INPUTS`.
     :param anchor_actor: keep a frozen copy of the actor, the anchor of SACHA's ``anchor_coef`` (set by SACHA).
+    :param optimizer_class: the optimizer of the actor and of the critic.
+    :param optimizer_kwargs: additional keyword arguments of the optimizers (excluding the learning rate).
+    :param normalize_images: ignored (the observations are not images to normalise); kept for SB3's signature.
     """
 
     def __init__(
@@ -458,7 +488,7 @@ class SACHAPolicy(BasePolicy):
         shared = self.actor.extractor.encoder if self.share_features_extractor else None
         if self.critic_memory and not self.hidden_size:
             raise ValueError("critic_memory needs an actor with memory")
-        critic_kwargs["memory_size"] = self.actor.extractor.features_dim if self.critic_memory else 0
+        critic_kwargs["own_hidden_size"] = self.actor.extractor.features_dim if self.critic_memory else 0
         critic_kwargs["observation"] = self.critic_observation
         self.critic = AgentCentredCritic(side, n_critics=self.n_critics, shared_encoder=shared, **critic_kwargs)
         self.critic_target = AgentCentredCritic(side, n_critics=self.n_critics, shared_encoder=shared, **critic_kwargs)
@@ -469,6 +499,7 @@ class SACHAPolicy(BasePolicy):
 
     @property
     def hidden_size(self) -> int:
+        """Size of one row's recurrent hidden state (0: the actor keeps none)."""
         return self.actor.extractor.hidden_size
 
     def make_anchor(self) -> None:
@@ -529,13 +560,18 @@ class SACHAPolicy(BasePolicy):
         episode_start: np.ndarray | None = None,
         deterministic: bool | np.ndarray = False,
     ) -> tuple[np.ndarray, np.ndarray | None]:
-        """One action per row; ``state`` is the (rows, H) memory, zeroed where ``episode_start`` is set;
-        ``deterministic`` may be a (rows,) bool array (argmax on its True rows, samples elsewhere). ValueError
-        saying what differs when the observation does not fit the policy's observation space."""
-        check_observation(observation, tuple(self.observation_space["fov"].shape), state, episode_start, self.hidden_size,
-                          deterministic)
-        logits, next_state = self.action_logits(observation, state, episode_start)
-        return self.select(logits, deterministic).cpu().numpy(), next_state
+        """One action per row and the next hidden state.
+
+        :param observation: an AgentVecEnv observation, or one POMAPFEnv observation (no communication).
+        :param state: the (rows, :attr:`hidden_size`) hidden state returned by the previous call; None: zeros.
+        :param episode_start: (rows,) flags of the rows whose episode starts: their hidden state is zeroed.
+        :param deterministic: the argmax (True), samples (False), or a (rows,) bool array choosing per row.
+        :return: the (rows,) actions and the next hidden state (None without memory). ValueError saying what differs
+            when the observation does not fit the policy's observation space.
+        """
+        self._check(observation, state, episode_start, deterministic)
+        logits, next_hidden = self._logits(observation, state, episode_start)
+        return self.select(logits, deterministic).cpu().numpy(), next_hidden
 
     def action_logits(
         self,
@@ -543,23 +579,35 @@ class SACHAPolicy(BasePolicy):
         state: np.ndarray | None = None,
         episode_start: np.ndarray | None = None,
     ) -> tuple[th.Tensor, np.ndarray | None]:
-        """(rows, 5) action logits (no gradient) and the next memory, with ``state`` handled as in :meth:`predict`.
+        """(rows, 5) action logits (no gradient) and the next hidden state, the arguments as in :meth:`predict`.
 
         The observation is checked against the policy's observation space first (:func:`check_observation`)."""
-        check_observation(observation, tuple(self.observation_space["fov"].shape), state, episode_start, self.hidden_size)
+        self._check(observation, state, episode_start)
+        return self._logits(observation, state, episode_start)
+
+    def _check(self, observation: Any, state: Any, episode_start: Any, deterministic: Any = False) -> None:
+        check_observation(observation, tuple(self.observation_space["fov"].shape), state, episode_start, self.hidden_size,
+                          deterministic)
+
+    def _logits(self, observation: dict[str, np.ndarray], state: np.ndarray | None,
+                episode_start: np.ndarray | None) -> tuple[th.Tensor, np.ndarray | None]:
         self.set_training_mode(False)
         obs = to_observation(observation, self.device)
-        rows = obs.fov.shape[0]
-        hidden = None
-        if self.hidden_size:
-            hidden = th.zeros(rows, self.hidden_size, device=self.device)
-            if state is not None:
-                hidden = th.as_tensor(np.asarray(state), device=self.device, dtype=th.float32).reshape(rows, -1).clone()
-                if episode_start is not None:
-                    hidden[th.as_tensor(np.asarray(episode_start, dtype=bool), device=self.device)] = 0.0
+        hidden = self._hidden(obs.fov.shape[0], state, episode_start)
         with th.no_grad():
             logits, next_hidden = self.actor(obs, hidden)
         return logits, next_hidden.cpu().numpy() if next_hidden is not None else None
+
+    def _hidden(self, rows: int, state: np.ndarray | None, episode_start: np.ndarray | None) -> th.Tensor | None:
+        """The actor's hidden state from predict's ``state``: zeros when None and on the rows of ``episode_start``."""
+        if not self.hidden_size:
+            return None
+        if state is None:
+            return th.zeros(rows, self.hidden_size, device=self.device)
+        hidden = th.as_tensor(np.asarray(state), device=self.device, dtype=th.float32).reshape(rows, -1).clone()
+        if episode_start is not None:
+            hidden[th.as_tensor(np.asarray(episode_start, dtype=bool), device=self.device)] = 0.0
+        return hidden
 
 
 class AttnPolicy(SACHAPolicy):

@@ -22,6 +22,8 @@ from torch.nn import functional as F
 
 from sb3_sacha.common.buffers import MultiAgentReplayBuffer
 from sb3_sacha.common.callbacks import EpisodeMetricsCallback
+from sb3_sacha.common.type_aliases import MultiAgentObservation, MultiAgentReplaySamples
+from sb3_sacha.common.validation import check_choice, is_integer
 from sb3_sacha.envs.pomapf import POMAPFEnv
 from sb3_sacha.envs.registration import make_mapf_vec_env
 from sb3_sacha.envs.vec_env import AgentVecEnv
@@ -29,8 +31,10 @@ from sb3_sacha.sacha import losses
 from sb3_sacha.sacha.imitation import DAggerSettings, Expert, behaviour_clone
 from sb3_sacha.sacha.policies import (
     LEGACY_ARCHITECTURE,
+    AgentCentredCritic,
     AttnCommPolicy,
     AttnPolicy,
+    SACHAActor,
     SACHAPolicy,
     neighbor_action_onehot,
     with_architecture,
@@ -39,8 +43,10 @@ from sb3_sacha.sacha.policies import (
 SelfSACHA = TypeVar("SelfSACHA", bound="SACHA")
 ACTOR_LOSSES = ("expected", "counterfactual", "forward_kl")
 ACTOR_NEIGHBOR_ACTIONS = ("replay", "policy")
-#: default learning rate: linear from 3e-4 to 3e-5 over learn() (damps the late oscillation of the policy)
+#: default learning rate: linear from 3e-4 to 3e-5 over learn() (docs/algorithm.md, "Learning rate")
 DEFAULT_LEARNING_RATE = LinearSchedule(3e-4, 3e-5, 1.0)
+#: the ``train/`` logger keys averaged over the gradient steps of one ``train`` call
+TRAIN_LOGS = ("actor_loss", "critic_loss", "ent_coef", "entropy")
 #: "auto" target entropy: from START to END fractions of the uniform policy's entropy ln(5), linearly over learn()
 AUTO_ENTROPY_START, AUTO_ENTROPY_END = 0.3, 0.03
 
@@ -98,10 +104,6 @@ def _heuristic_norm_of(env: Any) -> str | None:
     return value if isinstance(value, str) else None
 
 
-def _is_int(value: Any) -> bool:
-    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
-
-
 def _is_real(value: Any) -> bool:
     return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(float(value))
 
@@ -121,9 +123,9 @@ def check_arguments(
     for name, value, low in (("buffer_size", buffer_size, 1), ("learning_starts", learning_starts, 0),
                              ("batch_size", batch_size, 1), ("target_update_interval", target_update_interval, 1),
                              ("n_steps", n_steps, 1), ("stats_window_size", stats_window_size, 1)):
-        if not _is_int(value) or value < low:
+        if not is_integer(value) or value < low:
             fail(name, f"an integer >= {low}", value)
-    if not _is_int(gradient_steps) or not (gradient_steps >= 1 or gradient_steps == -1):
+    if not is_integer(gradient_steps) or not (gradient_steps >= 1 or gradient_steps == -1):
         fail("gradient_steps", "an integer >= 1 (or -1: as many as environment steps)", gradient_steps)
     if not _is_real(tau) or not 0.0 < tau <= 1.0:
         fail("tau", "a number in (0, 1]", tau)
@@ -133,7 +135,7 @@ def check_arguments(
         fail("greedy_rollouts", "a number in [0, 1]", greedy_rollouts)
     frequency = train_freq[0] if isinstance(train_freq, (tuple, list)) else train_freq
     unit_ok = not isinstance(train_freq, (tuple, list)) or (len(train_freq) == 2 and train_freq[1] in ("step", "episode"))
-    if not _is_int(frequency) or frequency < 1 or not unit_ok:
+    if not is_integer(frequency) or frequency < 1 or not unit_ok:
         fail("train_freq", "an integer >= 1 or (n, 'step' | 'episode')", train_freq)
     if isinstance(ent_coef, str):
         init = ent_coef[len("auto_"):] if ent_coef.startswith("auto_") else "1.0" if ent_coef == "auto" else None
@@ -182,46 +184,85 @@ class _DumpEvery(BaseCallback):
         return True
 
 
+def _optimize(optimizer: th.optim.Optimizer, loss: th.Tensor) -> None:
+    """One gradient step of ``optimizer`` on ``loss``."""
+    optimizer.zero_grad()
+    loss.backward()
+    optimizer.step()
+
+
 class SACHA(OffPolicyAlgorithm):
-    """Soft Actor-Critic with Heuristic-Based Attention for partially observable MAPF.
+    """Soft Actor-Critic with Heuristic-Based Attention (SACHA) for partially observable multi-agent path finding.
+
+    Paper: https://doi.org/10.1109/LRA.2023.3292004 (Lin & Ma, IEEE Robotics and Automation Letters, 2023)
+    Authors' code: https://github.com/Qiushi-Lin/SACHA
 
     Every agent is a row of an :class:`~sb3_sacha.envs.AgentVecEnv`; ``num_timesteps`` counts agent-steps. The
     replay buffer stores whole vector steps, so the agent-centred critic sees the neighbours' actions and the
-    communication module whole instances of the same step.
+    communication module whole instances of the same step. The departures from the paper and their reasons are in
+    docs/algorithm.md.
 
-    :param policy: ``"AttnPolicy"`` (SACHA), ``"AttnCommPolicy"`` (SACHA(C)) or a :class:`SACHAPolicy` subclass.
-    :param env: an AgentVecEnv, a POMAPFEnv, or a registered id such as ``"POMAPF-v0"``.
-    :param ent_coef: entropy temperature alpha: a float, or ``"auto"`` / ``"auto_<init>"`` to learn it.
-    :param target_entropy: entropy the learned temperature aims at: a float, a schedule of SB3's progress_remaining,
-        or ``"auto"``: linear from 0.3 ln(5) to 0.03 ln(5) over ``learn()`` (docs/algorithm.md).
-    :param gamma: discount of the TD target (Eq. 3); 0.95 by default, measured against SB3's 0.99 (docs/algorithm.md).
-        The environment's own ``gamma`` is the gamma of the reward shaping (Eq. 1).
-    :param actor_loss: ``"counterfactual"`` (default: the paper's Eq. 5 with the counterfactual baseline of Eq. 6),
+    :param policy: the policy model to use: ``"AttnPolicy"`` (SACHA), ``"AttnCommPolicy"`` (SACHA(C)) or a
+        :class:`~sb3_sacha.sacha.policies.SACHAPolicy` subclass
+    :param env: the environment to learn from: an AgentVecEnv, a POMAPFEnv (possibly wrapped by ``gymnasium.make``)
+        or a registered id such as ``"POMAPF-v0"`` (see :func:`as_agent_vec_env`)
+    :param learning_rate: learning rate of the Adam optimizers of actor, critic and temperature; it can be a
+        function of the current progress remaining (from 1 to 0); linear from 3e-4 to 3e-5 by default
+    :param buffer_size: size of the replay buffer, in agent transitions
+    :param learning_starts: how many agent-steps of random actions to collect before learning starts
+    :param batch_size: minibatch size of each gradient update, in agent rows (whole vector steps are sampled)
+    :param tau: the soft update coefficient ("Polyak update", between 0 and 1) of the target networks
+    :param gamma: the discount factor of the TD target (Eq. 3); the environment's own ``gamma`` is the one of the
+        reward shaping (Eq. 1)
+    :param train_freq: update the model every ``train_freq`` steps. Alternatively pass a tuple of frequency and unit
+        like ``(5, "step")`` or ``(2, "episode")``
+    :param gradient_steps: how many gradient steps to do after each rollout (see ``train_freq``); ``-1`` means as many
+        gradient steps as steps done in the environment during the rollout
+    :param ent_coef: the entropy temperature alpha: a float, or ``"auto"`` / ``"auto_<init>"`` to learn it starting
+        from ``init`` (1.0 for ``"auto"``)
+    :param target_entropy: the entropy the learned temperature aims at: a float, a function of the progress
+        remaining, or ``"auto"``: linear from 0.3 ln(5) to 0.03 ln(5) over ``learn()``
+    :param actor_loss: ``"counterfactual"`` (the paper's Eq. 5 with the counterfactual baseline of Eq. 6),
         ``"expected"`` (discrete SAC's exact expectation, the reverse KL) or ``"forward_kl"`` (cross-entropy from the
-        critic's Boltzmann policy softmax(Q/alpha)); docs/algorithm.md.
-    :param target_update_interval: gradient steps between Polyak updates of the target critic.
-    :param greedy_rollouts: fraction of the instances whose agents act by the argmax during rollouts (the others
-        sample), so that the replay holds the states where the deterministic policy stalls; 0.25 by default, measured
-        against 0 (docs/algorithm.md). The first ``round(greedy_rollouts * instances)`` instances act greedily, so
-        nobody does with fewer than 3 instances at 0.25.
-    :param actor_neighbor_actions: the neighbours' actions a_N(i) in the critic values the actor is trained on:
-        ``"replay"`` (those stored with the experience) or ``"policy"`` (drawn from the current policy).
-    :param actor_delay: gradient steps (counted by ``_n_updates``, from the model's first) during which only the
-        critic and the temperature learn; the actor starts after them. For continuing from a warm start, so that the
-        actor does not follow a critic that does not know the clone's values yet (beyond the paper; docs/training.md).
-    :param anchor_coef: weight of KL(pi_anchor || pi) added to the actor loss, a number or a schedule of SB3's
-        progress_remaining; pi_anchor is a frozen copy of the actor taken when ``learn`` first runs with a positive
-        weight (e.g. the warm-started clone) and saved with the policy. 0 (default) is the paper's actor loss.
-    :param replay_buffer_class: a :class:`~sb3_sacha.common.buffers.MultiAgentReplayBuffer` subclass (it is the
-        default): the critic needs whole vector steps in a batch, which SB3's buffers do not sample.
+        critic's Boltzmann policy softmax(Q/alpha))
+    :param target_update_interval: gradient steps between two Polyak updates of the target networks
     :param n_steps: length of the TD returns: 1 is Eq. 3 as written; ``n > 1`` sums the rewards of up to n steps of
-        the episode before bootstrapping with gamma^n, as DHC (whose rewards the paper uses) does (docs/algorithm.md).
-    Other parameters as in SB3's SAC; ``buffer_size``, ``learning_starts`` and ``batch_size`` count agent rows.
+        the episode before bootstrapping with gamma^n, as DHC (whose rewards the paper uses) does
+    :param greedy_rollouts: fraction of the instances whose agents act by the argmax during rollouts (the others
+        sample), so that the replay holds the states where the deterministic policy stalls. The first
+        ``round(greedy_rollouts * instances)`` instances act greedily, so none does with fewer than 3 instances at 0.25
+    :param actor_neighbor_actions: the neighbours' actions a_N(i) in the critic values the actor is trained on:
+        ``"replay"`` (those stored with the experience) or ``"policy"`` (drawn from the current policy)
+    :param actor_delay: gradient steps (counted by ``_n_updates``, from the model's first) during which only the
+        critic and the temperature learn; the actor starts after them (beyond the paper: for continuing from a warm
+        start, so that the actor does not follow a critic that does not know the clone's values yet)
+    :param anchor_coef: weight of KL(pi_anchor || pi) added to the actor loss, a number or a function of the progress
+        remaining; pi_anchor is a frozen copy of the actor taken when ``learn`` first runs with a positive weight
+        (e.g. the warm-started clone) and saved with the policy; 0 is the paper's actor loss
+    :param replay_buffer_class: a :class:`~sb3_sacha.common.buffers.MultiAgentReplayBuffer` subclass (None: that
+        class): the critic needs whole vector steps in a batch, which SB3's buffers do not sample
+    :param replay_buffer_kwargs: keyword arguments to pass to the replay buffer on creation
+    :param policy_kwargs: additional arguments to be passed to the policy on creation
+        (:class:`~sb3_sacha.sacha.policies.SACHAPolicy`); the architecture options it leaves unset are recorded
+        with their defaults (:func:`~sb3_sacha.sacha.policies.with_architecture`)
+    :param stats_window_size: window size for the rollout logging, specifying the number of episodes to average
+        the reported success rate, mean episode length, and mean reward over
+    :param tensorboard_log: the log location for tensorboard (if None, no logging)
+    :param verbose: verbosity level: 0 for no output, 1 for info messages (such as device or wrappers used), 2 for
+        debug messages
+    :param seed: seed for the pseudo random generators
+    :param device: device (cpu, cuda, ...) on which the code should be run; ``"auto"`` runs it on the GPU if possible
+    :param _init_setup_model: whether or not to build the network at the creation of the instance
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"AttnPolicy": AttnPolicy, "AttnCommPolicy": AttnCommPolicy}
     policy: SACHAPolicy
-    n_steps: int = 1  # class defaults for models saved without these fields
+    actor: SACHAActor
+    actor_target: SACHAActor | None
+    critic: AgentCentredCritic
+    critic_target: AgentCentredCritic
+    # the values of the fields a model file lacks
+    n_steps: int = 1
     greedy_rollouts: float = 0.0
     actor_neighbor_actions: str = "replay"
     actor_delay: int = 0
@@ -262,13 +303,11 @@ class SACHA(OffPolicyAlgorithm):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ) -> None:
-        if actor_loss not in ACTOR_LOSSES:
-            raise ValueError(f"actor_loss must be one of {ACTOR_LOSSES}, got {actor_loss!r}")
-        if actor_neighbor_actions not in ACTOR_NEIGHBOR_ACTIONS:
-            raise ValueError(f"actor_neighbor_actions must be one of {ACTOR_NEIGHBOR_ACTIONS}, got {actor_neighbor_actions!r}")
+        check_choice("actor_loss", actor_loss, ACTOR_LOSSES)
+        check_choice("actor_neighbor_actions", actor_neighbor_actions, ACTOR_NEIGHBOR_ACTIONS)
         check_arguments(learning_rate, buffer_size, learning_starts, batch_size, tau, gamma, train_freq, gradient_steps,
                         ent_coef, target_entropy, target_update_interval, n_steps, greedy_rollouts, stats_window_size)
-        if not _is_int(actor_delay) or actor_delay < 0:
+        if not is_integer(actor_delay) or actor_delay < 0:
             raise ValueError(f"SACHA: actor_delay must be an integer >= 0, got {actor_delay!r}")
         if replay_buffer_class is not None and not (isinstance(replay_buffer_class, type)
                                                     and issubclass(replay_buffer_class, MultiAgentReplayBuffer)):
@@ -347,17 +386,16 @@ class SACHA(OffPolicyAlgorithm):
         self.critic_target = self.policy.critic_target
         self.actor_target = getattr(self.policy, "actor_target", None)
 
-    # ------------------------------------------------------------------ rollouts with memory
+    # ------------------------------------------------------------------ rollouts with the hidden state
     def _sample_action(self, learning_starts: int, action_noise: Any = None, n_envs: int = 1) -> tuple[np.ndarray, np.ndarray]:
-        hidden = self._memory()
+        hidden = self._rollout_hidden()
         if self.num_timesteps < learning_starts:
             actions = np.random.randint(0, self.action_space.n, size=n_envs)
-            # the memory runs during warm-up too, so the first transitions store the state the actor would have
+            # the GRU runs during warm-up too, so the first transitions store the hidden state the actor would have
             _, next_hidden = self.policy.action_logits(self._last_obs, hidden) if self.policy.hidden_size else (None, None)
-            self._next_hidden = next_hidden if next_hidden is not None else hidden
         else:
             actions, next_hidden = self.policy.predict(self._last_obs, hidden, deterministic=self._greedy_rows())
-            self._next_hidden = next_hidden if next_hidden is not None else hidden
+        self._next_hidden = next_hidden if next_hidden is not None else hidden
         return actions, actions
 
     def _greedy_rows(self) -> bool | np.ndarray:
@@ -371,7 +409,7 @@ class SACHA(OffPolicyAlgorithm):
     def _setup_learn(self, total_timesteps: int, callback: MaybeCallback = None, reset_num_timesteps: bool = True,
                      tb_log_name: str = "run", progress_bar: bool = False) -> tuple[int, BaseCallback]:
         if reset_num_timesteps or self._last_obs is None:
-            self._last_hidden = None  # SB3 resets the environment: every row starts a new episode with a new memory
+            self._last_hidden = None  # SB3 resets the environment: every row starts a new episode from zeros
         if self._anchor_weight(1.0) > 0 and self.policy.actor_anchor is None:
             self.policy.make_anchor()  # the actor as it is now (e.g. the warm-started clone)
             self.policy_kwargs["anchor_actor"] = True
@@ -381,7 +419,8 @@ class SACHA(OffPolicyAlgorithm):
         progress = self._current_progress_remaining if progress_remaining is None else progress_remaining
         return float(self.anchor_coef(progress) if callable(self.anchor_coef) else self.anchor_coef)
 
-    def _memory(self) -> np.ndarray:
+    def _rollout_hidden(self) -> np.ndarray:
+        """The (rows, hidden_size) hidden state of the rollout before ``_last_obs`` (zeros at the start)."""
         if self._last_hidden is None or self._last_hidden.shape != (self.n_envs, self.policy.hidden_size):
             self._last_hidden = np.zeros((self.n_envs, self.policy.hidden_size), dtype=np.float32)
         return self._last_hidden
@@ -394,13 +433,14 @@ class SACHA(OffPolicyAlgorithm):
             if terminal is not None:
                 for key in next_obs:
                     next_obs[key][row] = terminal[key]
-        replay_buffer.add(self._last_obs, next_obs, buffer_action, reward, dones, infos, hidden=self._memory())  # type: ignore
+        replay_buffer.add(self._last_obs, next_obs, buffer_action, reward, dones, infos, hidden=self._rollout_hidden())  # type: ignore
         self._last_hidden = np.where(dones[:, None], 0.0, self._next_hidden).astype(np.float32)
         self._last_obs = new_obs
         self._last_original_obs = new_obs
 
     # ------------------------------------------------------------------ training
     def _alpha(self) -> th.Tensor:
+        """The entropy temperature alpha (without gradient)."""
         if self.log_ent_coef is not None:
             return self.log_ent_coef.detach().exp()
         return self.ent_coef_tensor
@@ -411,84 +451,112 @@ class SACHA(OffPolicyAlgorithm):
         if self.ent_coef_optimizer is not None:
             optimizers.append(self.ent_coef_optimizer)
         self._update_learning_rate(optimizers)
-        logs: dict[str, list[float]] = {"actor_loss": [], "critic_loss": [], "ent_coef": [], "entropy": []}
+        logs: dict[str, list[float]] = {key: [] for key in TRAIN_LOGS}
         for _ in range(gradient_steps):
             self._gradient_step(self.replay_buffer.sample(batch_size), logs)  # type: ignore[union-attr]
             self._n_updates += 1
             if self._n_updates % self.target_update_interval == 0:
-                polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
-                if self.actor_target is not None:
-                    polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
+                self._update_targets()
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         for key, values in logs.items():
             self.logger.record(f"train/{key}", float(np.mean(values)))
         self.logger.record("train/target_entropy", self.target_entropy_schedule(self._current_progress_remaining))
 
-    def _gradient_step(self, data: Any, logs: dict[str, list[float]]) -> None:
-        obs, next_obs, weights = data.observations, data.next_observations, data.weights
+    def _gradient_step(self, data: MultiAgentReplaySamples, logs: dict[str, list[float]]) -> None:
+        """One update of temperature, critic and actor on ``data``; appends the step's values to ``logs``."""
+        obs, weights = data.observations, data.weights
         hidden = data.hidden if self.policy.hidden_size else None
         logits, next_hidden = self.actor(obs, hidden)
         log_probs = F.log_softmax(logits, dim=-1)
-        alpha = self._alpha()
-        if self.ent_coef_optimizer is not None and self.log_ent_coef is not None:
-            target_entropy = self.target_entropy_schedule(self._current_progress_remaining)
-            entropy_gap = (losses.entropy(log_probs.detach()) - target_entropy).mean()
-            ent_coef_loss = self.log_ent_coef * entropy_gap
-            self.ent_coef_optimizer.zero_grad()
-            ent_coef_loss.backward()
-            self.ent_coef_optimizer.step()
-        # the agent's own memory after obs (read by the critic with critic_memory)
-        memory = self.actor.extractor.agent_memory(next_hidden.detach()) if next_hidden is not None else None
-        if data.next_hidden is not None and next_hidden is not None:
-            next_hidden = data.next_hidden  # n-step returns: the stored memory before the bootstrap observation
-        with th.no_grad():
-            # the paper's target actor θ̄ when the policy keeps one (memory input from the online actor)
-            next_actor = self.actor_target if self.actor_target is not None else self.actor
-            next_logits, next_memory = next_actor(next_obs, next_hidden.detach() if next_hidden is not None else None)
-            if next_memory is not None:
-                next_memory = self.actor.extractor.agent_memory(next_memory)
-            next_log_probs = F.log_softmax(next_logits, dim=-1)
-            # neighbours' next actions drawn from the current policy (rows of one step are all in the batch)
-            next_actions = th.distributions.Categorical(logits=next_logits).sample()
-            next_q = self.critic_target(next_obs, neighbor_action_onehot(next_actions, next_obs), next_memory)
-            next_q = next_q.min(dim=0).values
-            next_value = losses.soft_state_value(next_q, next_log_probs.exp(), next_log_probs, alpha)
-            discount = data.discounts if data.discounts is not None else self.gamma
-            target = losses.td_target(data.rewards, data.dones, discount, next_value)
-        neighbor_actions = neighbor_action_onehot(data.actions, obs)
-        q_values = self.critic(obs, neighbor_actions, memory)
-        q_taken = q_values.gather(-1, data.actions.view(1, -1, 1).expand(q_values.shape[0], -1, 1)).squeeze(-1)
-        critic_loss = losses.critic_loss(q_taken, target, weights)
-        self.critic.optimizer.zero_grad()
-        critic_loss.backward()
-        self.critic.optimizer.step()
-        if self.actor_neighbor_actions == "policy":
-            with th.no_grad():  # the neighbours act by the current policy, as the agent's own a_i ~ pi in Eq. 5
-                current = th.distributions.Categorical(logits=logits.detach()).sample()
-                q_pi = self.critic(obs, neighbor_action_onehot(current, obs), memory).min(dim=0).values
-        else:
-            q_pi = q_values.detach().min(dim=0).values
-        if self.actor_loss == "expected":
-            actor_loss = losses.expected_actor_loss(q_pi, log_probs, alpha, weights)
-        elif self.actor_loss == "forward_kl":
-            actor_loss = losses.forward_kl_actor_loss(q_pi, log_probs, alpha, weights)
-        else:
-            sampled = th.distributions.Categorical(logits=logits.detach()).sample()
-            actor_loss = losses.counterfactual_actor_loss(q_pi, log_probs, sampled, alpha, weights)
+        alpha = self._alpha()  # the temperature before this step's update serves the whole step, as in SB3's SAC
+        self._update_temperature(log_probs)
+        # the agent's own hidden state after obs: what the critic reads with critic_memory
+        own_hidden = self.actor.extractor.own_hidden(next_hidden.detach()) if next_hidden is not None else None
+        target = self._td_target(data, next_hidden, alpha)
+        q_values = self.critic(obs, neighbor_action_onehot(data.actions, obs), own_hidden)
+        critic_loss = self._critic_loss(q_values, data.actions, target, weights)
+        _optimize(self.critic.optimizer, critic_loss)
+        q_pi = self._actor_q_values(obs, logits, q_values, own_hidden)
+        actor_loss = self._policy_loss(q_pi, logits, log_probs, alpha, weights)
         anchor_weight = self._anchor_weight() if self.policy.actor_anchor is not None else 0.0
         if anchor_weight > 0:
-            with th.no_grad():
-                anchor_logits, _ = self.policy.actor_anchor(obs, hidden)
-            actor_loss = actor_loss + anchor_weight * losses.anchor_kl(F.log_softmax(anchor_logits, dim=-1), log_probs,
-                                                                        weights)
+            actor_loss = actor_loss + anchor_weight * self._anchor_kl(obs, hidden, log_probs, weights)
         if self._n_updates >= self.actor_delay:  # the actor waits actor_delay gradient steps for the critic
-            self.actor.optimizer.zero_grad()
-            actor_loss.backward()
-            self.actor.optimizer.step()
+            _optimize(self.actor.optimizer, actor_loss)
         logs["actor_loss"].append(actor_loss.item())
         logs["critic_loss"].append(critic_loss.item())
         logs["ent_coef"].append(float(alpha.item()))
         logs["entropy"].append(losses.entropy(log_probs.detach()).mean().item())
+
+    def _update_temperature(self, log_probs: th.Tensor) -> None:
+        """One gradient step of log alpha on (H(pi) - target entropy) log alpha, when the temperature is learned."""
+        if self.ent_coef_optimizer is None or self.log_ent_coef is None:
+            return
+        target_entropy = self.target_entropy_schedule(self._current_progress_remaining)
+        entropy_gap = (losses.entropy(log_probs.detach()) - target_entropy).mean()
+        ent_coef_loss = self.log_ent_coef * entropy_gap
+        _optimize(self.ent_coef_optimizer, ent_coef_loss)
+
+    def _td_target(self, data: MultiAgentReplaySamples, next_hidden: th.Tensor | None, alpha: th.Tensor) -> th.Tensor:
+        """Eq. 3: r + gamma (1 - done) V(o'), with V(o') from the target critic and (when the policy keeps one) the
+        target actor.
+
+        :param next_hidden: the online actor's hidden state after o (None without memory): the actor's input at o'
+            with one-step returns; n-step returns bootstrap from the hidden state stored before their o'.
+        """
+        next_obs = data.next_observations
+        bootstrap_hidden = data.next_hidden if next_hidden is not None and data.next_hidden is not None else next_hidden
+        with th.no_grad():
+            # the paper's target actor θ̄ when the policy keeps one (hidden state input from the online actor)
+            next_actor = self.actor_target if self.actor_target is not None else self.actor
+            next_logits, after_next = next_actor(next_obs, bootstrap_hidden.detach() if bootstrap_hidden is not None else None)
+            next_own_hidden = self.actor.extractor.own_hidden(after_next) if after_next is not None else None
+            next_log_probs = F.log_softmax(next_logits, dim=-1)
+            # the neighbours' next actions drawn from the current policy (rows of one step are all in the batch)
+            next_actions = th.distributions.Categorical(logits=next_logits).sample()
+            next_q = self.critic_target(next_obs, neighbor_action_onehot(next_actions, next_obs), next_own_hidden)
+            next_value = losses.soft_state_value(next_q.min(dim=0).values, next_log_probs.exp(), next_log_probs, alpha)
+            discount = data.discounts if data.discounts is not None else self.gamma
+            return losses.td_target(data.rewards, data.dones, discount, next_value)
+
+    @staticmethod
+    def _critic_loss(q_values: th.Tensor, actions: th.Tensor, target: th.Tensor, weights: th.Tensor) -> th.Tensor:
+        """Eq. 4 on the (n_critics, B) Q-values of the actions taken, every critic head against the same target."""
+        q_taken = q_values.gather(-1, actions.view(1, -1, 1).expand(q_values.shape[0], -1, 1)).squeeze(-1)
+        return losses.critic_loss(q_taken, target, weights)
+
+    def _actor_q_values(self, obs: MultiAgentObservation, logits: th.Tensor, q_values: th.Tensor,
+                        own_hidden: th.Tensor | None) -> th.Tensor:
+        """(B, 5) Q-values the actor is trained on (min over the critic heads, no gradient), with the neighbours'
+        actions of ``actor_neighbor_actions``: the stored ones (the critic loss's ``q_values``) or the policy's."""
+        if self.actor_neighbor_actions != "policy":
+            return q_values.detach().min(dim=0).values
+        with th.no_grad():  # the neighbours act by the current policy, as the agent's own a_i ~ pi in Eq. 5
+            current = th.distributions.Categorical(logits=logits.detach()).sample()
+            return self.critic(obs, neighbor_action_onehot(current, obs), own_hidden).min(dim=0).values
+
+    def _policy_loss(self, q_pi: th.Tensor, logits: th.Tensor, log_probs: th.Tensor, alpha: th.Tensor,
+                     weights: th.Tensor) -> th.Tensor:
+        """The actor loss chosen by ``actor_loss``."""
+        if self.actor_loss == "expected":
+            return losses.expected_actor_loss(q_pi, log_probs, alpha, weights)
+        if self.actor_loss == "forward_kl":
+            return losses.forward_kl_actor_loss(q_pi, log_probs, alpha, weights)
+        sampled = th.distributions.Categorical(logits=logits.detach()).sample()  # a_i ~ pi in Eq. 5
+        return losses.counterfactual_actor_loss(q_pi, log_probs, sampled, alpha, weights)
+
+    def _anchor_kl(self, obs: MultiAgentObservation, hidden: th.Tensor | None, log_probs: th.Tensor,
+                   weights: th.Tensor) -> th.Tensor:
+        """KL(pi_anchor || pi) of ``anchor_coef``, the frozen anchor actor reading the same hidden state."""
+        with th.no_grad():
+            anchor_logits, _ = self.policy.actor_anchor(obs, hidden)  # type: ignore[misc]
+        return losses.anchor_kl(F.log_softmax(anchor_logits, dim=-1), log_probs, weights)
+
+    def _update_targets(self) -> None:
+        """Polyak averaging of the target critic, and of the target actor when the policy keeps one."""
+        polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+        if self.actor_target is not None:
+            polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
 
     # ------------------------------------------------------------------ planner warm start
     def pretrain(self: SelfSACHA, total_timesteps: int, expert: str | Expert = "pibt", settings: DAggerSettings | None = None,
@@ -531,17 +599,20 @@ class SACHA(OffPolicyAlgorithm):
         :param env: an environment to run the model on; it may have another number of agent rows than the training
             env (the row spaces' index bounds depend on it), as long as the observation itself (``fov``: K slots of
             L x L) is the same, and the heuristic normalisation the model records.
+        :param device: device on which the code should run.
+        :param custom_objects: values that replace fields of ``data`` (never read from the file), as in SB3.
+        :param print_system_info: whether to print the system info of the saved model and of the current one.
+        :param force_reset: force a call to ``reset()`` before training, to avoid unexpected behaviour.
         :param trusted: False (default): the safe path of :mod:`sb3_sacha.sacha.safe_load` -- the pickled fields of
             the zip's ``data`` are rebuilt from safe descriptions, never unpickled, and a field that cannot be is
             refused (:class:`~sb3_sacha.sacha.safe_load.UnsafeModelError`); the weights are read with
             ``torch.load(weights_only=True)``. True: SB3's own load, which unpickles ``data`` and so runs whatever
             code it holds: only for files you trust.
-        :param custom_objects: values that replace fields of ``data`` (never read from the file), as in SB3.
         :param kwargs: attributes set on the loaded model, as in SB3; on the safe path their fields are not read from
             the file either (rl-zoo's ``-i`` passes the config's ``learning_rate`` this way).
-        Other parameters as in SB3's ``load``. Errors about the file are a
-        :class:`~sb3_sacha.sacha.safe_load.ModelFileError` (a ``ValueError``; ``ModelNotFoundError`` is also a
-        ``FileNotFoundError``) with a one-line message naming it.
+        :return: the loaded model.
+        :raises ~sb3_sacha.sacha.safe_load.ModelFileError: for an error about the file (a ``ValueError``;
+            ``ModelNotFoundError`` is also a ``FileNotFoundError``), with a one-line message naming it.
         """
         from sb3_sacha.sacha import safe_load
 
@@ -562,7 +633,7 @@ class SACHA(OffPolicyAlgorithm):
             objects = safe_load.safe_custom_objects(raw, label, {**given, **(custom_objects or {})})
             stored = objects.get("observation_space")
         policy_kwargs = objects.get("policy_kwargs", raw.get("policy_kwargs"))
-        if isinstance(policy_kwargs, dict):  # a file from before the options were recorded: the values it was built with
+        if isinstance(policy_kwargs, dict):  # an architecture option the file lacks takes LEGACY_ARCHITECTURE's value
             objects["policy_kwargs"] = with_architecture(policy_kwargs, LEGACY_ARCHITECTURE)
         trained_norm = objects.get("heuristic_norm", raw.get("heuristic_norm"))
         if env is not None:
@@ -575,7 +646,7 @@ class SACHA(OffPolicyAlgorithm):
                                  f"uses {given_norm!r}")
         model = super().load(reader(), env=env, device=device, custom_objects=objects,
                              print_system_info=print_system_info, force_reset=force_reset, **kwargs)
-        if "heuristic_norm" not in raw:  # saved before models recorded it: unknown, not checked
+        if "heuristic_norm" not in raw:  # a file without it: unknown, not checked
             model.heuristic_norm = None
         return model  # type: ignore[return-value]
 
