@@ -4,7 +4,7 @@
 
 Prints agent-steps/s and gradient steps/s of ``learn()`` on the reference task of benchmarks/learning.py (8 instances x 4
 agents, 8 x 8 maps, density 0.15), the share of wall time spent in the environment and the replay buffer, and
-for both presets ("cpu", "paper") the parameter count and the time of one actor forward pass over 64 agents.
+for both presets ("compact", "paper") the parameter count and the time of one actor forward pass over 64 agents.
 """
 
 from __future__ import annotations
@@ -71,7 +71,7 @@ def preset_costs() -> None:
     venv = AgentVecEnv([lambda: make_pomapf("POMAPF-v0", num_agents=64, map_size=32, density=0.2)])
     venv.seed(0)
     obs = to_observation(venv.reset(), th.device("cpu"))
-    for preset in ("cpu", "paper"):
+    for preset in ("compact", "paper"):
         model = SACHA("AttnPolicy", venv, policy_kwargs={"preset": preset}, buffer_size=1000)
         actor, critic = model.policy.actor, model.policy.critic
         hidden = th.zeros(64, model.policy.hidden_size)

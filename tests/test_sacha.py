@@ -131,6 +131,15 @@ def test_paper_preset_has_the_authors_widths() -> None:
     assert model.policy.actor.extractor.memory.hidden_size == 256  # the GRU width
 
 
+def test_the_former_preset_name_builds_the_compact_network_and_saves_its_new_name() -> None:
+    old = SACHA("AttnPolicy", small_venv(), policy_kwargs={"preset": "cpu"}, buffer_size=1000)
+    new = SACHA("AttnPolicy", small_venv(), buffer_size=1000)
+    assert old.policy.preset == new.policy.preset == "compact"
+    assert old.policy.actor.extractor.memory.hidden_size == PRESETS["compact"]["features_dim"]
+    shapes = [p.shape for p in old.policy.parameters()]
+    assert shapes == [p.shape for p in new.policy.parameters()]
+
+
 def test_same_seed_gives_the_same_weights() -> None:
     weights = []
     for _ in range(2):

@@ -20,11 +20,14 @@ from sb3_sacha.common.type_aliases import POMAPF_KEYS, ROW_KEYS, MultiAgentObser
 from sb3_sacha.common.validation import check_choice
 from sb3_sacha.envs.config import N_ACTIONS
 
-#: Named size presets: ``"cpu"`` (the default, sized for a 2-core CPU) and ``"paper"`` (the authors' widths).
+#: Named network widths: ``"compact"`` (the default: narrow enough to train on a few CPU cores) and ``"paper"``
+#: (the authors' widths).
 PRESETS: dict[str, dict[str, Any]] = {
-    "cpu": {"channels": 32, "residual_blocks": 0, "features_dim": 128, "num_heads": 2},
+    "compact": {"channels": 32, "residual_blocks": 0, "features_dim": 128, "num_heads": 2},
     "paper": {"channels": 128, "residual_blocks": 3, "features_dim": 256, "num_heads": 2},
 }
+#: Other names accepted for a preset: ``"cpu"`` is ``"compact"``'s former name, kept by saved models.
+PRESET_ALIASES: dict[str, str] = {"cpu": "compact"}
 
 
 def _shape(value: Any) -> tuple[int, ...] | None:
@@ -403,8 +406,8 @@ class SACHAPolicy(BasePolicy):
     :param observation_space: the AgentVecEnv row observation space (a Dict with ``fov`` of shape (K, 3, L, L)).
     :param action_space: the five moves (``Discrete(5)``).
     :param lr_schedule: learning rate schedule (the optimizers start at ``lr_schedule(1)``).
-    :param preset: size preset, one of :data:`PRESETS` (``"cpu"`` by default); explicit ``features_extractor_kwargs``
-        override it.
+    :param preset: size preset, one of :data:`PRESETS` (``"compact"`` by default) or :data:`PRESET_ALIASES`;
+        explicit ``features_extractor_kwargs`` override it.
     :param features_extractor_class: the actor's observation encoder (:class:`HeuristicAttentionExtractor`).
     :param features_extractor_kwargs: keyword arguments of the features extractor.
     :param n_critics: number of Q heads of the critic (2: twin critics).
@@ -428,7 +431,7 @@ class SACHAPolicy(BasePolicy):
         observation_space: spaces.Dict,
         action_space: spaces.Discrete,
         lr_schedule: Schedule,
-        preset: str = "cpu",
+        preset: str = "compact",
         features_extractor_class: type[HeuristicAttentionExtractor] = HeuristicAttentionExtractor,
         features_extractor_kwargs: dict[str, Any] | None = None,
         n_critics: int = 2,
@@ -445,6 +448,7 @@ class SACHAPolicy(BasePolicy):
         optimizer_kwargs: dict[str, Any] | None = None,
         normalize_images: bool = False,
     ) -> None:
+        preset = PRESET_ALIASES.get(preset, preset)
         if preset not in PRESETS:
             raise ValueError(f"unknown preset {preset!r}; known: {sorted(PRESETS)}")
         kwargs = {**PRESETS[preset], **(features_extractor_kwargs or {})}

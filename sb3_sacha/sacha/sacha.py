@@ -402,7 +402,7 @@ class SACHA(OffPolicyAlgorithm):
         """False, or the (rows,) mask of the rows of the first ``greedy_rollouts`` share of the instances."""
         if self.greedy_rollouts <= 0.0:
             return False
-        instance = np.asarray(self.env.agent_instance)  # type: ignore[union-attr]
+        instance = np.asarray(self.env.layout.row_instance)  # type: ignore[union-attr]
         greedy = int(round(self.greedy_rollouts * (int(instance.max()) + 1)))
         return instance < greedy if greedy else False
 

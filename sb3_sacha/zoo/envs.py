@@ -16,8 +16,6 @@ from sb3_sacha.zoo.config import ZooConfigError
 #: rl-zoo's evaluation environment (its EvalCallback) is seeded with the training seed + this offset, so that its
 #: instances differ from the training ones
 EVAL_ENV_SEED_OFFSET = 1_000_003
-#: alias of :data:`EVAL_ENV_SEED_OFFSET`
-EVAL_SEED_OFFSET = EVAL_ENV_SEED_OFFSET
 #: CurriculumVecEnv keywords that a single-task (evaluation) env does not take
 _CURRICULUM_ONLY = frozenset({"num_rows", "epoch_steps", "tasks", "seed"})
 
@@ -89,5 +87,5 @@ def create_test_env(env_id: str, n_envs: int = 1, stats_path: str | None = None,
     return EnjoyVecEnv(make_agent_vec_env(env_id, n_envs, kwargs, seed))
 
 
-__all__ = ["EVAL_ENV_SEED_OFFSET", "EVAL_SEED_OFFSET", "EnjoyVecEnv", "create_test_env", "make_agent_vec_env",
+__all__ = ["EVAL_ENV_SEED_OFFSET", "EnjoyVecEnv", "create_test_env", "make_agent_vec_env",
            "make_train_env", "task_kwargs"]

@@ -14,14 +14,14 @@
 #     discount 0.95, the paper's counterfactual actor loss and target actor, a quarter of the instances acting
 #     greedily in rollouts (greedy_rollouts
 #     0.25), learning rate 3e-4 -> 3e-5, batch 256 agent rows, buffer 1M, temperature auto_0.05 towards an annealed
-#     target entropy) and the "cpu" network preset ("paper" gives the authors' widths, slow on a CPU).
+#     target entropy) and the "compact" network preset ("paper" gives the authors' widths, slow on a CPU).
 #   * the curriculum's promotion rule: success >= 0.9 over the last 100 counted episodes of a task (DHC's values),
 #     + 1 agent / + 5 map cells per promotion (DHC's steps), at most 0.2 agents per map cell, 72 agent rows (so the
 #     72-agent tasks fit), a new task layout every 4 x 256 steps; n_timesteps is a budget, not the paper's.
 POMAPF-v0:
   n_timesteps: 300000
   policy: AttnPolicy
-  policy_kwargs: "dict(preset='cpu')"
+  policy_kwargs: "dict(preset='compact')"
   n_envs: 8
   env_kwargs:
     num_agents: 4
@@ -33,7 +33,7 @@ POMAPF-v0:
 POMAPF-Curriculum-v0:
   n_timesteps: !!float 2e7
   policy: AttnPolicy
-  policy_kwargs: "dict(preset='cpu')"
+  policy_kwargs: "dict(preset='compact')"
   env_kwargs:
     num_rows: 72
     num_agents: 2

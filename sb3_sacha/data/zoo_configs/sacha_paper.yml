@@ -14,13 +14,13 @@
 #   * a GRU memory per slot (slot_memory every_slot; the default keeps one per agent, docs/algorithm.md).
 # Already the paper's form by default: the counterfactual actor loss (Eq. 5-6), the target actor in Eq. 3, 1-step TD
 #   targets.
-# Not fixed by the paper, kept from the defaults: the "cpu" network widths ("paper" gives the authors' widths, slow
+# Not fixed by the paper, kept from the defaults: the "compact" network widths ("paper" gives the authors' widths, slow
 #   on a CPU), learning rate 3e-4 -> 3e-5, batch 256 agent rows, buffer 1M, vertex_conflicts lowest_index (the
 #   authors' environment), the curriculum's promotion rule of sacha.yml.
 POMAPF-v0:
   n_timesteps: 300000
   policy: AttnPolicy
-  policy_kwargs: "dict(preset='cpu', n_critics=1, critic_observation='members', target_actor=True, features_extractor_kwargs=dict(slot_memory='every_slot', attention_residual=False))"
+  policy_kwargs: "dict(preset='compact', n_critics=1, critic_observation='members', target_actor=True, features_extractor_kwargs=dict(slot_memory='every_slot', attention_residual=False))"
   n_envs: 8
   gamma: 0.99
   ent_coef: 0.01
@@ -37,7 +37,7 @@ POMAPF-v0:
 POMAPF-Curriculum-v0:
   n_timesteps: !!float 2e7
   policy: AttnPolicy
-  policy_kwargs: "dict(preset='cpu', n_critics=1, critic_observation='members', target_actor=True, features_extractor_kwargs=dict(slot_memory='every_slot', attention_residual=False))"
+  policy_kwargs: "dict(preset='compact', n_critics=1, critic_observation='members', target_actor=True, features_extractor_kwargs=dict(slot_memory='every_slot', attention_residual=False))"
   gamma: 0.99
   ent_coef: 0.01
   greedy_rollouts: 0.0
