@@ -141,14 +141,15 @@ def test_one_observation_type_and_one_conversion_shared_by_buffer_policy_and_eva
     env = make_pomapf("POMAPF-v0", num_agents=3, map_size=6, density=0.0)
     obs, _ = env.reset(seed=0)
     rows = pomapf_row_observation(obs, env.positions)
-    np.testing.assert_array_equal(rows["neighbor_rows"], obs["neighbors"])
-    assert rows["group"].shape == (3, 1) and not rows["group"].any()
+    np.testing.assert_array_equal(rows["neighbor_rows"], obs["neighbor_agents"])
+    assert rows["instance_start"].shape == (3, 1) and not rows["instance_start"].any()
     converted = type_aliases.to_observation(obs, "cpu", positions=env.positions)
     np.testing.assert_array_equal(converted.position.numpy(), np.asarray(env.positions))
-    np.testing.assert_array_equal(converted.slot_mask.numpy(), (obs["neighbors"] >= 0).astype(np.float32))
+    np.testing.assert_array_equal(converted.slot_mask.numpy(), (obs["neighbor_agents"] >= 0).astype(np.float32))
     assert (type_aliases.to_observation(obs, "cpu").position == -1).all()  # positions unknown
     venv = AgentVecEnv([lambda: make_pomapf("POMAPF-v0", num_agents=2, map_size=6, density=0.0) for _ in range(2)])
     vec_obs = venv.reset()
     passed = type_aliases.row_observation(vec_obs)  # AgentVecEnv rows pass as they are
     assert passed.keys() == vec_obs.keys() and all(passed[key] is vec_obs[key] for key in vec_obs)
-    np.testing.assert_array_equal(type_aliases.to_observation(vec_obs, "cpu").group.numpy(), vec_obs["group"].reshape(-1))
+    np.testing.assert_array_equal(type_aliases.to_observation(vec_obs, "cpu").instance_start.numpy(),
+                                  vec_obs["instance_start"].reshape(-1))

@@ -97,7 +97,7 @@ def test_state_round_trips_through_pickle_and_state_dict() -> None:
 def test_env_keeps_its_rows_and_cuts_episodes_at_the_epoch_end() -> None:
     env = tiny_env(epoch_steps=12)
     space = env.observation_space
-    assert env.num_envs == 6 and space["neighbors"].high.max() == 5
+    assert env.num_envs == 6 and space["neighbor_agents"].high.max() == 5
     env.set_pool([(2, 5), (3, 5), (4, 6)])
     obs = env.reset()
     counted = 0

@@ -102,7 +102,7 @@ def test_the_vec_env_the_engine_and_the_observation_share_the_layout() -> None:
     obs = venv.reset()
     layout = venv.layout
     assert layout == RowLayout([2, 3, 1]) and [view.rows for view in venv.instance_views()] == layout.slices()
-    assert obs["group"][:, 0].tolist() == layout.first_row_of_rows.tolist()
+    assert obs["instance_start"][:, 0].tolist() == layout.first_row_of_rows.tolist()
     assert venv.agent_instance is layout.row_instance and venv.env_row_starts is layout.starts
     assert venv.agent_counts is layout.counts
     assert [env.layout for env in venv.envs] == [RowLayout([n]) for n in (2, 3, 1)]

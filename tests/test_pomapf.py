@@ -128,18 +128,18 @@ def observation_env(**kwargs) -> tuple[POMAPFEnv, dict[str, np.ndarray]]:
 def test_observation_shapes_and_spaces() -> None:
     env, obs = observation_env()
     assert obs["fov"].shape == (5, 3, 3, 3, 3) and obs["fov"].dtype == np.float32
-    assert obs["neighbors"].shape == (5, 3)
+    assert obs["neighbor_agents"].shape == (5, 3)
     assert env.observation_space.contains(obs)
 
 
 def test_neighbor_slots_are_nearest_by_manhattan_then_lower_index() -> None:
     _, obs = observation_env()
     # agent 0 at (2, 2): agent 2 at (1, 2) is 1 away; agent 1 at (2, 4) is outside its 3 x 3 window
-    assert obs["neighbors"][0].tolist() == [0, 2, -1]
+    assert obs["neighbor_agents"][0].tolist() == [0, 2, -1]
     assert obs["slot_mask"][0].tolist() == [1.0, 1.0, 0.0]
-    assert obs["neighbors"][3].tolist() == [3, -1, -1]
+    assert obs["neighbor_agents"][3].tolist() == [3, -1, -1]
     # agent 4 at (0, 0) sees nobody in its window
-    assert obs["neighbors"][4].tolist() == [4, -1, -1]
+    assert obs["neighbor_agents"][4].tolist() == [4, -1, -1]
 
 
 def test_tie_between_equally_near_agents_goes_to_the_lower_index() -> None:
@@ -147,7 +147,7 @@ def test_tie_between_equally_near_agents_goes_to_the_lower_index() -> None:
     starts = np.array([[1, 1], [1, 2], [0, 1], [1, 0]])  # agents 1, 2, 3 all at distance 1 of agent 0
     env = POMAPFEnv(grid, starts, np.array([[0, 0], [0, 2], [2, 0], [2, 2]]), fov_size=3, num_neighbors=3)
     obs, _ = env.reset()
-    assert obs["neighbors"][0].tolist() == [0, 1, 2]
+    assert obs["neighbor_agents"][0].tolist() == [0, 1, 2]
 
 
 def test_obstacle_and_agent_channels_with_padding_outside_the_map() -> None:

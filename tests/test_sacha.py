@@ -321,7 +321,8 @@ def test_permuting_agents_permutes_outputs(policy: str) -> None:
     perm = th.randperm(n, generator=th.Generator().manual_seed(0))
     inverse = th.argsort(perm)
     remapped = th.where(obs.neighbor_rows >= 0, inverse[obs.neighbor_rows.clamp(min=0)], obs.neighbor_rows)
-    permuted = MultiAgentObservation(obs.fov[perm], obs.slot_mask[perm], remapped[perm], obs.group[perm], obs.position[perm])
+    permuted = MultiAgentObservation(obs.fov[perm], obs.slot_mask[perm], remapped[perm], obs.instance_start[perm],
+                                     obs.position[perm])
     with th.no_grad():  # two steps, so that the second one reads the memory the first one left
         _, hidden = model.actor(obs, None)
         _, hidden_p = model.actor(permuted, None)

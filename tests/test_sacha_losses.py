@@ -122,8 +122,8 @@ def test_gcn_layers_apply_eq2_with_sigmoid() -> None:
 
 def test_observation_graph_links_agents_of_one_instance_inside_each_others_window() -> None:
     position = th.tensor([[0, 0], [4, 4], [5, 5], [0, 1]])
-    group = th.tensor([0, 0, 0, 3])
-    graph = observation_graph(position, group, radius=4)
+    instance_start = th.tensor([0, 0, 0, 3])
+    graph = observation_graph(position, instance_start, radius=4)
     assert graph.tolist() == [[0, 1, 0, 0], [1, 0, 1, 0], [0, 1, 0, 0], [0, 0, 0, 0]]
 
 

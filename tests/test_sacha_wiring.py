@@ -124,9 +124,9 @@ def test_the_td_target_changes_with_the_target_critic_only() -> None:
 def test_buffer_weights_are_one_over_the_agents_of_each_experience() -> None:
     sacha = model(venv(counts=(2, 3, 5))).learn(60)
     data = sacha.replay_buffer.sample(10 * 10)
-    group = data.observations.group.numpy()
+    instance_start = data.observations.instance_start.numpy()
     sizes = {0: 2, 2: 3, 5: 5}  # first row of each instance -> its agents
-    inverse = np.array([1.0 / sizes[int(g) % 10] for g in group])  # group: first row within the batch
+    inverse = np.array([1.0 / sizes[int(g) % 10] for g in instance_start])  # first row within the batch
     np.testing.assert_allclose(data.weights.numpy(), inverse / inverse.mean(), rtol=1e-6)
 
 

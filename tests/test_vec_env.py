@@ -32,8 +32,8 @@ FOV = 5
 SEED = 3
 #: Map shape and agent count of the three environments of the layout tests (different sizes and agent counts).
 LAYOUT = (((6, 6), 2), ((9, 7), 5), ((5, 5), 1))
-#: Keys of a stand-alone POMAPFEnv observation (the rows add ``neighbor_rows``, ``group`` and ``position``).
-AGENT_KEYS = ("fov", "neighbors", "slot_mask")
+#: Keys of a stand-alone POMAPFEnv observation (the rows add ``neighbor_rows``, ``instance_start`` and ``position``).
+AGENT_KEYS = ("fov", "neighbor_agents", "slot_mask")
 
 # A 3 x 3 open instance solved by a known action sequence: agent 0 bumps into the border, then steps right onto its
 # goal; agent 1 steps left onto its goal and waits. It terminates at step 2 with completion times (2, 1), 1 collision.
@@ -137,7 +137,7 @@ class RandomPolicy:
 
     def predict(self, observation: Obs, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, None]:
-        return random_actions(self.rng, len(observation["group"])), None
+        return random_actions(self.rng, len(observation["instance_start"])), None
 
 
 class EndsAtOnce(gym.Env):
@@ -176,8 +176,8 @@ def test_rows_layout_over_different_maps_and_agent_counts(layout_venv: AgentVecE
     assert venv.agent_instance.tolist() == [0, 0, 1, 1, 1, 1, 1, 2]
     assert venv.action_space == spaces.Discrete(N_ACTIONS)
     shapes = {key: space.shape for key, space in venv.observation_space.spaces.items()}
-    assert shapes == {"fov": (3, 3, FOV, FOV), "neighbors": (3,), "slot_mask": (3,), "neighbor_rows": (3,), "group": (1,),
-                      "position": (2,)}
+    assert shapes == {"fov": (3, 3, FOV, FOV), "neighbor_agents": (3,), "slot_mask": (3,), "neighbor_rows": (3,),
+                      "instance_start": (1,), "position": (2,)}
     venv.seed(SEED)
     obs = venv.reset()
     rng = np.random.default_rng(0)
@@ -193,16 +193,16 @@ def assert_rows_structure(venv: AgentVecEnv, obs: Obs) -> None:
     for row in range(n):
         assert venv.observation_space.contains(row_obs(obs, row))
     instance = venv.agent_instance
-    group = obs["group"][:, 0]
-    assert group.tolist() == venv.env_row_starts[instance].tolist()
-    mask = obs["neighbors"] >= 0
+    instance_start = obs["instance_start"][:, 0]
+    assert instance_start.tolist() == venv.env_row_starts[instance].tolist()
+    mask = obs["neighbor_agents"] >= 0
     np.testing.assert_array_equal(obs["slot_mask"], mask.astype(np.float32))
     assert (obs["neighbor_rows"][:, 0] == np.arange(n)).all()  # slot 0 is the agent itself
-    rows = np.broadcast_to(group[:, None], mask.shape)
-    np.testing.assert_array_equal(obs["neighbor_rows"][mask], obs["neighbors"][mask] + rows[mask])
-    assert (obs["neighbor_rows"][~mask] == -1).all() and (obs["neighbors"][~mask] == -1).all()
+    rows = np.broadcast_to(instance_start[:, None], mask.shape)
+    np.testing.assert_array_equal(obs["neighbor_rows"][mask], obs["neighbor_agents"][mask] + rows[mask])
+    assert (obs["neighbor_rows"][~mask] == -1).all() and (obs["neighbor_agents"][~mask] == -1).all()
     assert (instance[obs["neighbor_rows"][mask]] == np.broadcast_to(instance[:, None], mask.shape)[mask]).all()
-    assert (obs["neighbors"] < venv.agent_counts[instance][:, None]).all()
+    assert (obs["neighbor_agents"] < venv.agent_counts[instance][:, None]).all()
     map_shapes = np.array([shape for shape, _ in LAYOUT])[instance]
     assert (obs["position"] >= 0).all() and (obs["position"] < map_shapes).all()
     np.testing.assert_array_equal(obs["position"], venv.positions)

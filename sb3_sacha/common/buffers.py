@@ -9,7 +9,12 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import BaseBuffer
 
-from sb3_sacha.common.type_aliases import MultiAgentObservation, MultiAgentReplaySamples, to_observation
+from sb3_sacha.common.type_aliases import (
+    LEGACY_OBSERVATION_KEYS,
+    MultiAgentObservation,
+    MultiAgentReplaySamples,
+    to_observation,
+)
 
 __all__ = ["MultiAgentObservation", "MultiAgentReplayBuffer", "MultiAgentReplaySamples"]
 
@@ -21,7 +26,7 @@ class _ObservationStore:
         self.binary = np.zeros((size, rows, slots, 2, side, side), dtype=np.uint8)
         self.heuristic = np.zeros((size, rows, slots, side, side), dtype=np.float16)
         self.neighbor_rows = np.zeros((size, rows, slots), dtype=np.int32)
-        self.group = np.zeros((size, rows), dtype=np.int32)
+        self.instance_start = np.zeros((size, rows), dtype=np.int32)
         self.position = np.zeros((size, rows, 2), dtype=np.int32)
 
     def write(self, index: int, obs: dict[str, np.ndarray]) -> None:
@@ -29,7 +34,7 @@ class _ObservationStore:
         self.binary[index] = fov[:, :, :2]
         self.heuristic[index] = fov[:, :, 2]
         self.neighbor_rows[index] = obs["neighbor_rows"]
-        self.group[index] = obs["group"].reshape(-1)
+        self.instance_start[index] = obs["instance_start"].reshape(-1)
         self.position[index] = obs["position"]
 
     def read(self, steps: np.ndarray, device: th.device, row_steps: np.ndarray | None = None) -> MultiAgentObservation:
@@ -49,11 +54,19 @@ class _ObservationStore:
         return to_observation({
             "fov": fov.flatten(0, 1),  # (steps * rows, K, 3, L, L)
             "neighbor_rows": np.where(neighbor_rows >= 0, neighbor_rows + offset, -1).reshape(-1, neighbor_rows.shape[-1]),
-            "group": (self.group[index] + offset[:, :, 0]).reshape(-1),
+            "instance_start": (self.instance_start[index] + offset[:, :, 0]).reshape(-1),
             "position": self.position[index].reshape(-1, 2),
         }, device)
 
-    _ARRAYS = ("binary", "heuristic", "neighbor_rows", "group", "position")
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Unpickle a store; one saved before the rename holds ``group`` for ``instance_start``."""
+        state = dict(state)
+        for old, new in LEGACY_OBSERVATION_KEYS.items():
+            if old in state and new not in state:
+                state[new] = state.pop(old)
+        self.__dict__.update(state)
+
+    _ARRAYS = ("binary", "heuristic", "neighbor_rows", "instance_start", "position")
 
     @property
     def nbytes(self) -> int:
@@ -193,8 +206,8 @@ class MultiAgentReplayBuffer(BaseBuffer):
 
     def _get_samples(self, steps: np.ndarray, env: Any = None) -> MultiAgentReplaySamples:  # type: ignore[override]
         obs = self.observations.read(steps, self.device)
-        group = obs.group.cpu().numpy()
-        counts = np.bincount(group, minlength=group.max() + 1)[group].astype(np.float32)
+        instance_start = obs.instance_start.cpu().numpy()
+        counts = np.bincount(instance_start, minlength=instance_start.max() + 1)[instance_start].astype(np.float32)
         weights = (1.0 / counts) / np.mean(1.0 / counts)
         common = dict(
             observations=obs,

@@ -80,10 +80,10 @@ def normalized_adjacency(adjacency: th.Tensor) -> th.Tensor:
     return inv_sqrt_degree[:, None] * a_tilde * inv_sqrt_degree[None, :]
 
 
-def observation_graph(position: th.Tensor, group: th.Tensor, radius: int) -> th.Tensor:
-    """(N, N) float adjacency of agents of one instance (same ``group``) inside each other's field of view."""
+def observation_graph(position: th.Tensor, instance_start: th.Tensor, radius: int) -> th.Tensor:
+    """(N, N) float adjacency of agents of one instance (same ``instance_start``) inside each other's field of view."""
     near = (position[:, None, :] - position[None, :, :]).abs().amax(dim=-1) <= radius
-    graph = near & (group[:, None] == group[None, :])
+    graph = near & (instance_start[:, None] == instance_start[None, :])
     graph.fill_diagonal_(False)
     return graph.float()
 

@@ -8,14 +8,33 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import torch as th
+from gymnasium import spaces
 
-__all__ = ["POMAPF_KEYS", "ROW_KEYS", "MultiAgentObservation", "MultiAgentReplaySamples", "row_observation",
-           "to_observation"]
+__all__ = ["LEGACY_OBSERVATION_KEYS", "POMAPF_KEYS", "ROW_KEYS", "MultiAgentObservation", "MultiAgentReplaySamples",
+           "rename_legacy_observation_keys", "row_observation", "to_observation"]
 
 #: keys of an AgentVecEnv observation: a batch of agent rows of one or more instances
-ROW_KEYS = ("fov", "neighbor_rows", "group", "position")
+ROW_KEYS = ("fov", "neighbor_rows", "instance_start", "position")
 #: keys of one POMAPFEnv observation: the agents of a single instance
-POMAPF_KEYS = ("fov", "neighbors")
+POMAPF_KEYS = ("fov", "neighbor_agents")
+#: former names of observation keys (kept by model files saved before the rename) -> their names now
+LEGACY_OBSERVATION_KEYS = {"group": "instance_start", "neighbors": "neighbor_agents"}
+
+
+def rename_legacy_observation_keys(space: spaces.Space) -> spaces.Space:
+    """``space`` with the former names of its keys (:data:`LEGACY_OBSERVATION_KEYS`) replaced by today's: the
+    observation space of a model file saved before the rename as the one the environments have now.
+
+    :param space: an observation space read from a model file; anything but a Dict with a former key is returned as
+        it is.
+    """
+    if not isinstance(space, spaces.Dict) or not any(old in space.spaces for old in LEGACY_OBSERVATION_KEYS):
+        return space
+    renamed = {}
+    for key, value in space.spaces.items():
+        new = LEGACY_OBSERVATION_KEYS.get(key, key)
+        renamed[key if new in space.spaces else new] = value  # a space holding both names keeps them both
+    return spaces.Dict(renamed)
 
 
 class MultiAgentObservation(NamedTuple):
@@ -24,7 +43,7 @@ class MultiAgentObservation(NamedTuple):
     fov: th.Tensor  # (B, K, 3, L, L) float32
     slot_mask: th.Tensor  # (B, K) float32, 1 where the slot holds an agent
     neighbor_rows: th.Tensor  # (B, K) long, row within the batch (-1 empty)
-    group: th.Tensor  # (B,) long, first row of the row's instance within the batch
+    instance_start: th.Tensor  # (B,) long, first row of the row's instance within the batch
     position: th.Tensor  # (B, 2) long, (-1, -1) when unknown
 
 
@@ -46,7 +65,7 @@ def row_observation(obs: Mapping[str, Any], positions: Any = None) -> dict[str, 
     """An environment's observation in the AgentVecEnv row layout (:data:`ROW_KEYS`).
 
     An AgentVecEnv observation is returned as it is; the agents of one POMAPFEnv observation (:data:`POMAPF_KEYS`)
-    become the rows of a single instance: ``neighbor_rows`` are its ``neighbors``, ``group`` is 0.
+    become the rows of a single instance: ``neighbor_rows`` are its ``neighbor_agents``, ``instance_start`` is 0.
 
     :param obs: an AgentVecEnv or a POMAPFEnv observation (arrays or tensors).
     :param positions: (n, 2) cells of a POMAPFEnv observation's agents (``env.positions``), which the communication
@@ -56,7 +75,8 @@ def row_observation(obs: Mapping[str, Any], positions: Any = None) -> dict[str, 
         return dict(obs)
     n = len(obs["fov"])
     position = np.full((n, 2), -1, dtype=np.int64) if positions is None else np.asarray(positions, dtype=np.int64)
-    return {**obs, "neighbor_rows": obs["neighbors"], "group": np.zeros((n, 1), dtype=np.int64), "position": position}
+    return {**obs, "neighbor_rows": obs["neighbor_agents"], "instance_start": np.zeros((n, 1), dtype=np.int64),
+            "position": position}
 
 
 def to_observation(obs: Mapping[str, Any], device: th.device | str, positions: Any = None) -> MultiAgentObservation:
@@ -77,6 +97,6 @@ def to_observation(obs: Mapping[str, Any], device: th.device | str, positions: A
         fov=tensor(rows["fov"], th.float32),
         slot_mask=(neighbor_rows >= 0).float(),
         neighbor_rows=neighbor_rows,
-        group=tensor(rows["group"], th.long).reshape(-1),
+        instance_start=tensor(rows["instance_start"], th.long).reshape(-1),
         position=tensor(rows["position"], th.long).reshape(-1, 2),
     )

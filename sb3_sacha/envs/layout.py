@@ -48,7 +48,7 @@ class RowLayout:
     row_instance: np.ndarray
     """(n,) int64: the instance of each row."""
     first_row_of_rows: np.ndarray
-    """(n,) int64: the first row of each row's instance (the ``group`` of an AgentVecEnv observation)."""
+    """(n,) int64: the first row of each row's instance (the ``instance_start`` of an AgentVecEnv observation)."""
 
     def __init__(self, counts: Sequence[int] | np.ndarray) -> None:
         given = np.asarray(counts)

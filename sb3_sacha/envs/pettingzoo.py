@@ -30,7 +30,7 @@ __all__ = ["POMAPFParallelEnv", "parallel_env"]
 class POMAPFParallelEnv(ParallelEnv):
     """PettingZoo's parallel API over a :class:`POMAPFEnv`: agents ``"agent_0"``, ``"agent_1"``, ...
 
-    Each agent observes its own slice of the POMAPFEnv observation (``fov`` (K, 3, L, L), ``neighbors`` (K,),
+    Each agent observes its own slice of the POMAPFEnv observation (``fov`` (K, 3, L, L), ``neighbor_agents`` (K,),
     ``slot_mask`` (K,)) and acts in ``Discrete(5)`` (up, down, left, right, stay). Rewards, terminations and
     truncations are the POMAPFEnv's, per agent. All agents finish together: terminated when all stand on their
     goals, truncated at the step limit. ``agents`` is then empty until the next ``reset``. ``infos[agent]``

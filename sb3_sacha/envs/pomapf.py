@@ -33,7 +33,7 @@ def agent_observation_space(num_neighbors: int, fov_size: int, max_agents: int) 
     shape = (num_neighbors, 3, fov_size, fov_size)
     return {
         "fov": spaces.Box(-1.0, 1.0, shape=shape, dtype=np.float32),
-        "neighbors": spaces.Box(-1, max(max_agents - 1, 0), shape=(num_neighbors,), dtype=np.int64),
+        "neighbor_agents": spaces.Box(-1, max(max_agents - 1, 0), shape=(num_neighbors,), dtype=np.int64),
         "slot_mask": spaces.Box(0.0, 1.0, shape=(num_neighbors,), dtype=np.float32),
     }
 
@@ -55,7 +55,7 @@ class POMAPFEnv(gym.Env):
 
     ``step`` takes one action per agent (0 up, 1 down, 2 left, 3 right, 4 stay) and returns per-agent rewards.
     Observations carry a leading agent axis: ``fov`` (n, K, 3, L, L) float32 with channels obstacles, agents and the
-    slot agent's heuristic map; ``neighbors`` (n, K) the agent index of each slot (-1 = empty); ``slot_mask`` (n, K).
+    slot agent's heuristic map; ``neighbor_agents`` (n, K) the agent index of each slot (-1 = empty); ``slot_mask`` (n, K).
 
     :param grid: a boolean grid (True = obstacle), a MovingAI map path or name, or a callable drawing a grid from
         the environment's RNG at every reset (e.g. :class:`~sb3_sacha.envs.samplers.RandomGridSampler`).
@@ -210,8 +210,8 @@ class POMAPFEnv(gym.Env):
         return self._observation(), rewards, done_terminated, done_truncated, info
 
     def _observation(self) -> dict[str, np.ndarray]:
-        fov, neighbors = self._batch.world.observe()
-        return {"fov": fov, "neighbors": neighbors, "slot_mask": (neighbors >= 0).astype(np.float32)}
+        fov, neighbor_agents = self._batch.world.observe()
+        return {"fov": fov, "neighbor_agents": neighbor_agents, "slot_mask": (neighbor_agents >= 0).astype(np.float32)}
 
     def _step_info(self) -> dict[str, Any]:
         world = self._batch.world

@@ -28,7 +28,7 @@ def row_observation_space(num_neighbors: int, fov_size: int, num_rows: int, max_
     """Per-row space: the agent's observation plus the row index of each slot, its instance's first row, its cell."""
     per_agent = agent_observation_space(num_neighbors, fov_size, max_agents)
     per_agent["neighbor_rows"] = spaces.Box(-1, num_rows - 1, shape=(num_neighbors,), dtype=np.int64)
-    per_agent["group"] = spaces.Box(0, num_rows - 1, shape=(1,), dtype=np.int64)
+    per_agent["instance_start"] = spaces.Box(0, num_rows - 1, shape=(1,), dtype=np.int64)
     per_agent["position"] = spaces.Box(0, INT_HIGH, shape=(2,), dtype=np.int64)
     return spaces.Dict(per_agent)
 
@@ -93,8 +93,8 @@ class AgentVecEnv(VecEnv):
     :meth:`instance_views` gives the live state of every instance (map, goals, distance maps, positions) to
     privileged readers: baselines, the shield, rendering.
 
-    Besides the agent's own observation (``fov``, ``neighbors``, ``slot_mask``) every row carries
-    ``neighbor_rows`` (row of each slot, -1 if empty), ``group`` (first row of its instance) and ``position``.
+    Besides the agent's own observation (``fov``, ``neighbor_agents``, ``slot_mask``) every row carries
+    ``neighbor_rows`` (row of each slot, -1 if empty), ``instance_start`` (first row of its instance) and ``position``.
 
     :param env_fns: callables that each build one :class:`POMAPFEnv`, or what ``gymnasium.make`` returns for a
         POMAPF id: its ``TimeLimit`` sets the step limit (:func:`unwrap_pomapf`); other wrappers are refused. Each
@@ -163,15 +163,15 @@ class AgentVecEnv(VecEnv):
 
     def _observe(self, rows: np.ndarray | None = None) -> dict[str, np.ndarray]:
         world = self._batch.world
-        fov, neighbors = world.observe(rows)
-        group = self.layout.first_row_of_rows.copy() if rows is None else self.layout.first_row_of_rows[rows]
-        empty = neighbors < 0
+        fov, neighbor_rows = world.observe(rows)
+        instance_start = self.layout.first_row_of_rows.copy() if rows is None else self.layout.first_row_of_rows[rows]
+        empty = neighbor_rows < 0
         return {
             "fov": fov,
-            "neighbors": np.where(empty, -1, neighbors - group[:, None]),
+            "neighbor_agents": np.where(empty, -1, neighbor_rows - instance_start[:, None]),
             "slot_mask": (~empty).astype(np.float32),
-            "neighbor_rows": neighbors,
-            "group": group[:, None],
+            "neighbor_rows": neighbor_rows,
+            "instance_start": instance_start[:, None],
             "position": world.positions(rows),
         }
 

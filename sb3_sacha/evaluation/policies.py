@@ -149,9 +149,9 @@ class ActiveRowsModel:
         local = np.full(len(observation["fov"]), -1, dtype=np.int64)
         local[keep] = np.arange(len(keep))
         sub = {key: np.asarray(value)[keep] for key, value in row_observation(observation).items()}
-        neighbors = sub["neighbor_rows"]
-        sub["neighbor_rows"] = np.where(neighbors >= 0, local[np.clip(neighbors, 0, None)], -1)
-        sub["group"] = local[sub["group"]]
+        neighbor_rows = sub["neighbor_rows"]
+        sub["neighbor_rows"] = np.where(neighbor_rows >= 0, local[np.clip(neighbor_rows, 0, None)], -1)
+        sub["instance_start"] = local[sub["instance_start"]]
         sub_state = None if state is None else np.asarray(state)[keep]
         sub_start = None if episode_start is None else np.asarray(episode_start)[keep]
         return keep, (sub, sub_state, sub_start)

@@ -16,7 +16,13 @@ from torch import nn
 from torch.nn import functional as F
 
 from sb3_sacha.common.layers import GraphConvolution, SlotAttention, SlotEncoder, observation_graph
-from sb3_sacha.common.type_aliases import POMAPF_KEYS, ROW_KEYS, MultiAgentObservation, to_observation
+from sb3_sacha.common.type_aliases import (
+    LEGACY_OBSERVATION_KEYS,
+    POMAPF_KEYS,
+    ROW_KEYS,
+    MultiAgentObservation,
+    to_observation,
+)
 from sb3_sacha.common.validation import check_choice
 from sb3_sacha.envs.config import N_ACTIONS
 
@@ -52,8 +58,9 @@ def check_observation(observation: Any, fov_shape: tuple[int, ...], state: Any, 
                       deterministic: Any = False) -> None:
     """ValueError (one line saying what differs) unless ``observation`` is a batch of rows of the policy's space.
 
-    :param observation: an AgentVecEnv observation (``fov`` (rows, K, 3, L, L), ``neighbor_rows`` (rows, K), ``group``
-        (rows, 1), ``position`` (rows, 2)) or a POMAPFEnv one (``fov`` (n, K, 3, L, L), ``neighbors`` (n, K)).
+    :param observation: an AgentVecEnv observation (``fov`` (rows, K, 3, L, L), ``neighbor_rows`` (rows, K),
+        ``instance_start`` (rows, 1), ``position`` (rows, 2)) or a POMAPFEnv one (``fov`` (n, K, 3, L, L),
+        ``neighbor_agents`` (n, K)).
     :param fov_shape: the policy's (K, 3, L, L).
     :param state: None or the (rows, hidden_size) hidden state returned by the previous call.
     :param episode_start: None or (rows,) booleans.
@@ -66,8 +73,11 @@ def check_observation(observation: Any, fov_shape: tuple[int, ...], state: Any, 
     layout = ROW_KEYS if "neighbor_rows" in observation else POMAPF_KEYS
     missing = [key for key in layout if key not in observation]
     if missing:
+        former = [f"{old!r} is {new!r}'s former name" for old, new in LEGACY_OBSERVATION_KEYS.items()
+                  if new in missing and old in observation]
+        hint = f" ({'; '.join(former)})" if former else ""
         raise ValueError(f"observation lacks key(s) {', '.join(map(repr, missing))}: expected {', '.join(ROW_KEYS)} "
-                         f"(an AgentVecEnv observation) or {', '.join(POMAPF_KEYS)} (a POMAPFEnv observation)")
+                         f"(an AgentVecEnv observation) or {', '.join(POMAPF_KEYS)} (a POMAPFEnv observation){hint}")
     rows = _check_fov(observation["fov"], fov_shape)
     _check_indices(observation, layout, rows, fov_shape[0])
     _check_state_and_flags(state, episode_start, deterministic, rows, hidden_size)
@@ -96,18 +106,18 @@ def _check_fov(fov: Any, fov_shape: tuple[int, ...]) -> int:
 
 
 def _check_indices(observation: Mapping, layout: tuple[str, ...], rows: int, K: int) -> None:
-    neighbor_key = "neighbor_rows" if layout is ROW_KEYS else "neighbors"
+    neighbor_key = "neighbor_rows" if layout is ROW_KEYS else "neighbor_agents"
     expected = {neighbor_key: (rows, K)}
     if layout is ROW_KEYS:
-        expected.update(group=(rows, 1), position=(rows, 2))
+        expected.update(instance_start=(rows, 1), position=(rows, 2))
     for key, wanted in expected.items():
         got = _shape(observation[key])
-        if got is None or (got != wanted and not (key == "group" and got == (rows,))):
+        if got is None or (got != wanted and not (key == "instance_start" and got == (rows,))):
             raise ValueError(f"observation {key!r} has shape {got}, expected {wanted} for {rows} rows")
         values = _integer_values(observation[key])
         if values is None:
             raise ValueError(f"observation {key!r} must hold integers")
-        low, high = (-1, rows - 1) if key == neighbor_key else (0, rows - 1) if key == "group" else (-1, None)
+        low, high = (-1, rows - 1) if key == neighbor_key else (0, rows - 1) if key == "instance_start" else (-1, None)
         if values.size and (values.min() < low or (high is not None and values.max() > high)):
             raise ValueError(f"observation {key!r} holds {int(values.min())}..{int(values.max())}, expected row indices in "
                              f"[{low}, {high}] for {rows} rows")
@@ -284,7 +294,7 @@ class SACHAActor(nn.Module):
         if self.communication is not None:
             if bool((obs.position < 0).any()):
                 raise ValueError("the communication policy needs the rows' positions: use an AgentVecEnv observation")
-            adjacency = observation_graph(obs.position, obs.group, self.radius)
+            adjacency = observation_graph(obs.position, obs.instance_start, self.radius)
             messages = self.communication(features, adjacency)
             features = th.cat([features, messages], dim=-1) if self.decoder_input == "both" else messages
         return self.decoder(features), next_hidden

@@ -22,7 +22,7 @@ from torch.nn import functional as F
 
 from sb3_sacha.common.buffers import MultiAgentReplayBuffer
 from sb3_sacha.common.callbacks import EpisodeMetricsCallback
-from sb3_sacha.common.type_aliases import MultiAgentObservation, MultiAgentReplaySamples
+from sb3_sacha.common.type_aliases import MultiAgentObservation, MultiAgentReplaySamples, rename_legacy_observation_keys
 from sb3_sacha.common.validation import check_choice, is_integer
 from sb3_sacha.envs.pomapf import POMAPFEnv
 from sb3_sacha.envs.registration import make_mapf_vec_env
@@ -632,6 +632,9 @@ class SACHA(OffPolicyAlgorithm):
             given = {key: value for key, value in kwargs.items() if key in raw}
             objects = safe_load.safe_custom_objects(raw, label, {**given, **(custom_objects or {})})
             stored = objects.get("observation_space")
+        stored = rename_legacy_observation_keys(stored)  # a file saved before the rename of two keys
+        if stored is not None:
+            objects["observation_space"] = stored
         policy_kwargs = objects.get("policy_kwargs", raw.get("policy_kwargs"))
         if isinstance(policy_kwargs, dict):  # an architecture option the file lacks takes LEGACY_ARCHITECTURE's value
             objects["policy_kwargs"] = with_architecture(policy_kwargs, LEGACY_ARCHITECTURE)

@@ -380,7 +380,10 @@ _BOX = re.compile(rf"'(?P<key>[A-Za-z_]\w*)': Box\((?P<low>{_NUMBER}), (?P<high>
 
 
 def _observation_space(entry: dict[str, Any]) -> spaces.Dict:
-    """The Dict of Boxes that SB3's JSON text of the space describes (checked by rebuilding that text)."""
+    """The Dict of Boxes that SB3's JSON text of the space describes (checked by rebuilding that text), with the
+    former key names of older files renamed (:func:`~sb3_sacha.common.type_aliases.rename_legacy_observation_keys`)."""
+    from sb3_sacha.common.type_aliases import rename_legacy_observation_keys
+
     text = entry.get("spaces")
     if entry.get(":type:") != "<class 'gymnasium.spaces.dict.Dict'>" or not isinstance(text, str):
         raise _Refused(f"an observation space of type {entry.get(':type:')}")
@@ -393,7 +396,7 @@ def _observation_space(entry: dict[str, Any]) -> spaces.Dict:
     space = spaces.Dict(boxes)
     if str(space.spaces) != text:
         raise _Refused("an observation space other than a Dict of uniform Boxes")
-    return space
+    return rename_legacy_observation_keys(space)
 
 
 def _action_space(entry: dict[str, Any]) -> spaces.Discrete:
