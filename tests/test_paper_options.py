@@ -12,6 +12,7 @@ from sb3_sacha.common.type_aliases import MultiAgentObservation
 from sb3_sacha.envs import make_pomapf
 from sb3_sacha.sacha.policies import (
     ARCHITECTURE,
+    EXTRACTOR_OPTIONS,
     LEGACY_ARCHITECTURE,
     align_slot_memory,
     neighbor_action_onehot,
@@ -90,6 +91,27 @@ def test_every_slot_runs_the_gru_and_carries_each_memory_with_its_neighbour() ->
     np.testing.assert_array_equal(state2[0, 3 * dim:].numpy(), [0, 2, 1])
 
 
+def test_split_slot_memory_runs_the_own_slot_and_the_neighbour_slots_through_their_own_grus() -> None:
+    shared = model(features_extractor_kwargs={"slot_memory": "every_slot"}).policy.actor.extractor
+    assert shared.slot_memory_weights == "shared" and shared.neighbor_memory is None  # the paper's one encoder
+    split = {"slot_memory": "every_slot", "slot_memory_weights": "split"}
+    extractor = model(features_extractor_kwargs=split).policy.actor.extractor
+    assert extractor.neighbor_memory is not None and extractor.hidden_size == shared.hidden_size
+    first, second = hand_made([[0, 1, 2]]), hand_made([[0, 2, 1]])
+    second = second._replace(neighbor_rows=th.tensor([[0, 2, 1]]))
+    dim = SMALL["features_dim"]
+    with th.no_grad():
+        _, state = extractor.forward_memory(first, None)
+        _, state2 = extractor.forward_memory(second, state)
+        memory = state[:, : 3 * dim].view(3, dim)
+        tokens = extractor.encoder(second.fov)[0]
+        own = extractor.memory(tokens[:1], memory[:1])
+        others = extractor.neighbor_memory(tokens[1:], memory[[2, 1]])  # each neighbour's memory followed it
+    np.testing.assert_allclose(state2[0, : 3 * dim].view(3, dim).numpy(), th.cat([own, others]).numpy(), rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="slot_memory_weights"):
+        model(features_extractor_kwargs={"slot_memory": "every_slot", "slot_memory_weights": "each"})
+
+
 def test_own_slot_memory_is_one_memory_per_agent() -> None:
     extractor = model().policy.actor.extractor  # the default
     assert extractor.slot_memory == "own_slot" and extractor.hidden_size == SMALL["features_dim"]
@@ -102,14 +124,15 @@ def test_own_slot_memory_is_one_memory_per_agent() -> None:
         model(features_extractor_kwargs={"slot_memory": "every_agent"})
 
 
-@pytest.mark.parametrize("slot_memory", ["every_slot", "own_slot"])
-def test_learning_runs_and_saves_with_each_memory_layout(slot_memory: str, tmp_path) -> None:
-    sacha = model(features_extractor_kwargs={"slot_memory": slot_memory}).learn(60)
+@pytest.mark.parametrize("slot_memory, weights", [("every_slot", "shared"), ("every_slot", "split"), ("own_slot", "shared")])
+def test_learning_runs_and_saves_with_each_memory_layout(slot_memory: str, weights: str, tmp_path) -> None:
+    sacha = model(features_extractor_kwargs={"slot_memory": slot_memory, "slot_memory_weights": weights}).learn(60)
     assert sacha.replay_buffer.hidden.shape[-1] == sacha.policy.hidden_size
     assert np.abs(sacha.replay_buffer.hidden[: sacha.replay_buffer.pos]).sum() > 0  # the memory is stored
     sacha.save(tmp_path / "m.zip")
     loaded = SACHA.load(tmp_path / "m.zip")
     assert loaded.policy.actor.extractor.slot_memory == slot_memory
+    assert loaded.policy.actor.extractor.slot_memory_weights == weights
 
 
 @pytest.mark.parametrize("observation", ["own_window", "members"])
@@ -171,8 +194,7 @@ def test_the_sacha_c_decoder_reads_what_decoder_input_names(decoder_input: str) 
 def test_the_defaults_are_written_into_the_model_and_old_files_load_with_the_old_values(tmp_path) -> None:
     sacha = SACHA("AttnPolicy", venv(), buffer_size=1000)
     assert sacha.actor_loss == "counterfactual" and sacha.policy.actor_target is not None
-    assert sacha.policy_kwargs["features_extractor_kwargs"] == {key: ARCHITECTURE[key]
-                                                                 for key in ("attention_residual", "slot_memory")}
+    assert sacha.policy_kwargs["features_extractor_kwargs"] == {key: ARCHITECTURE[key] for key in EXTRACTOR_OPTIONS}
     old = with_architecture({}, LEGACY_ARCHITECTURE)
     legacy = SACHA("AttnPolicy", venv(), buffer_size=1000, policy_kwargs=old)
     legacy.policy_kwargs = {}  # as a file saved before the options were recorded

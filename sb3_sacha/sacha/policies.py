@@ -142,6 +142,10 @@ def _check_state_and_flags(state: Any, episode_start: Any, deterministic: Any, r
 #: how the actor's GRU memory is laid out: ``"every_slot"`` (the paper: a GRU after the encoder of every slot, one
 #: hidden state per (agent, slot) that follows the neighbour occupying the slot) or ``"own_slot"`` (one per agent)
 SLOT_MEMORIES = ("every_slot", "own_slot")
+#: whose weights the neighbour slots' GRU uses with ``slot_memory="every_slot"``: ``"shared"`` (the paper: the one
+#: shared encoder, convolutions and GRU, for every slot) or ``"split"`` (one GRU for the agent's own slot, a second
+#: one shared by its neighbours' slots; docs/algorithm.md)
+SLOT_MEMORY_WEIGHTS = ("shared", "split")
 
 
 def slot_identities(obs: MultiAgentObservation) -> th.Tensor:
@@ -184,6 +188,8 @@ class HeuristicAttentionExtractor(BaseFeaturesExtractor):
         docs/algorithm.md; see :class:`~sb3_sacha.common.layers.SlotAttention`); the critic follows the actor's
         setting.
     :param slot_memory: one of :data:`SLOT_MEMORIES`.
+    :param slot_memory_weights: one of :data:`SLOT_MEMORY_WEIGHTS` (used with ``slot_memory="every_slot"``): with
+        ``"split"`` the neighbour slots' GRU is the module ``neighbor_memory``.
     """
 
     def __init__(
@@ -196,8 +202,10 @@ class HeuristicAttentionExtractor(BaseFeaturesExtractor):
         memory: bool = True,
         attention_residual: bool = True,
         slot_memory: str = "own_slot",
+        slot_memory_weights: str = "shared",
     ) -> None:
         check_choice("slot_memory", slot_memory, SLOT_MEMORIES)
+        check_choice("slot_memory_weights", slot_memory_weights, SLOT_MEMORY_WEIGHTS)
         super().__init__(observation_space, features_dim)
         side = observation_space["fov"].shape[-1]
         self.slots = int(observation_space["fov"].shape[0])
@@ -205,6 +213,9 @@ class HeuristicAttentionExtractor(BaseFeaturesExtractor):
         self.encoder = SlotEncoder(side, channels, residual_blocks, features_dim)
         self.memory = nn.GRUCell(features_dim, features_dim) if memory else None
         self.attention = SlotAttention(features_dim, num_heads, attention_residual)
+        self.slot_memory_weights = slot_memory_weights
+        split = memory and slot_memory == "every_slot" and slot_memory_weights == "split"
+        self.neighbor_memory = nn.GRUCell(features_dim, features_dim) if split else None
 
     @property
     def hidden_size(self) -> int:
@@ -245,7 +256,12 @@ class HeuristicAttentionExtractor(BaseFeaturesExtractor):
         if hidden is not None:
             previous = align_slot_memory(hidden[:, : slots * dim].reshape(rows, slots, dim), hidden[:, slots * dim:],
                                          identity, obs.slot_mask)
-        slot_hidden = self.memory(tokens.reshape(rows * slots, dim), previous.reshape(rows * slots, dim))  # type: ignore[misc]
+        if self.neighbor_memory is None:
+            slot_hidden = self.memory(tokens.reshape(rows * slots, dim), previous.reshape(rows * slots, dim))  # type: ignore[misc]
+        else:
+            own = self.memory(tokens[:, 0], previous[:, 0])  # type: ignore[misc]
+            others = self.neighbor_memory(tokens[:, 1:].reshape(-1, dim), previous[:, 1:].reshape(-1, dim))
+            slot_hidden = th.cat([own.unsqueeze(1), others.reshape(rows, slots - 1, dim)], dim=1)
         tokens = slot_hidden.reshape(rows, slots, dim) * obs.slot_mask.unsqueeze(-1)
         return tokens, th.cat([tokens.reshape(rows, slots * dim), identity], dim=1)
 
@@ -382,10 +398,11 @@ def neighbor_action_onehot(actions: th.Tensor, obs: MultiAgentObservation) -> th
 
 #: the architecture options a model file records (:func:`with_architecture` writes them out explicitly), with their
 #: defaults
-ARCHITECTURE = {"target_actor": True, "attention_residual": True, "slot_memory": "own_slot"}
+ARCHITECTURE = {"target_actor": True, "attention_residual": True, "slot_memory": "own_slot", "slot_memory_weights": "shared"}
 #: the values of those options for a model file whose ``policy_kwargs`` lack them
-LEGACY_ARCHITECTURE = {"target_actor": False, "attention_residual": True, "slot_memory": "own_slot"}
-EXTRACTOR_OPTIONS = ("attention_residual", "slot_memory")
+LEGACY_ARCHITECTURE = {"target_actor": False, "attention_residual": True, "slot_memory": "own_slot",
+                       "slot_memory_weights": "shared"}
+EXTRACTOR_OPTIONS = ("attention_residual", "slot_memory", "slot_memory_weights")
 
 
 def with_architecture(policy_kwargs: Mapping[str, Any] | None, values: Mapping[str, Any] = ARCHITECTURE) -> dict[str, Any]:

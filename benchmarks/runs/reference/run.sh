@@ -1,10 +1,11 @@
 #!/bin/bash
 # The reference-task runs of docs/benchmarks.md ("The paper's algorithm by default"): one torch / numba thread each,
-# side by side. Usage: benchmarks/runs/reference/run.sh [NAME ...] (default: all three).
+# side by side. Usage: benchmarks/runs/reference/run.sh [NAME ...] (default: the first three).
 export NUMBA_NUM_THREADS=1 OMP_NUM_THREADS=1
 R=benchmarks/runs/reference
 PY=.venv/bin/python
 PAPER='{"gamma": 0.99, "ent_coef": 0.01, "greedy_rollouts": 0.0, "policy_kwargs": {"n_critics": 1, "critic_observation": "members", "features_extractor_kwargs": {"attention_residual": false, "slot_memory": "every_slot"}}}'
+SPLIT='{"policy_kwargs": {"features_extractor_kwargs": {"slot_memory": "every_slot", "slot_memory_weights": "split"}}}'
 run() {  # name policy kwargs env_kwargs
   /usr/bin/time -f "%e s wall, %U s user" $PY benchmarks/learning.py --task reference --policy $2 --steps 300000 \
     --eval-every 50000 --threads 1 --kwargs "$3" --env-kwargs "$4" --save $R/$1.zip > $R/$1.log 2>&1
@@ -17,6 +18,8 @@ for name in "${names[@]}"; do
     attn_paper_defaults) run $name AttnPolicy '{}' '{}' & ;;
     comm_paper_defaults) run $name AttnCommPolicy '{}' '{}' & ;;
     attn_paper_literal) run $name AttnPolicy "$PAPER" '{"heuristic_norm": "global"}' & ;;
+    attn_split_memory) run $name AttnPolicy "$SPLIT" '{}' & ;;
+    comm_split_memory) run $name AttnCommPolicy "$SPLIT" '{}' & ;;
   esac
 done
 wait
