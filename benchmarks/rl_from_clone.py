@@ -9,7 +9,9 @@ target actor of Eq. 3), copies the clone's actor into it, and measures the clone
 own (sampled) rollouts of the pool; the learned temperature then aims at that entropy, so that the policy keeps
 the spread that makes the sampled clone work in crowds. The actor waits ``--actor-delay`` gradient steps while the
 critic learns the clone's values, and a KL term towards the frozen clone (``anchor_coef``, linear from
-``--anchor-start`` to ``--anchor-end``) keeps it near the clone while the critic catches up.
+``--anchor-start`` to ``--anchor-end`` over the ``--total`` agent-steps of the whole run, all sittings together)
+keeps it near the clone while the critic catches up. A sitting ends at its ``--hours`` or when the run reaches
+``--total``; to go on past it, raise ``--total`` (the anchor's line then stretches to the new end).
 
 Every ``--checkpoint-minutes`` the model (policy, target networks, anchor, optimisers, temperature,
 ``num_timesteps``) goes to ``OUT/checkpoint.zip`` and one line to ``OUT/progress.csv``: wall clock, agent-steps,
@@ -136,7 +138,10 @@ def main() -> None:
     wall_offset = float(getattr(model, "wall_clock_s", 0.0))
     progress = Progress(args.out, args.checkpoint_minutes * 60, time.time() + args.hours * 3600, wall_offset,
                         instance=np.asarray(venv.agent_instance))
-    model.learn(args.total, callback=progress, log_interval=10**9, reset_num_timesteps=not resuming)
+    remaining = args.total - model.num_timesteps  # --total counts the whole run, so the schedules span all sittings
+    if remaining <= 0:
+        parser.error(f"the run has {model.num_timesteps} agent-steps, --total {args.total}: raise --total to go on")
+    model.learn(remaining, callback=progress, log_interval=10**9, reset_num_timesteps=not resuming)
 
 
 if __name__ == "__main__":

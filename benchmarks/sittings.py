@@ -14,7 +14,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 
 class SittingCallback(BaseCallback):
-    """Call :meth:`checkpoint` every ``interval_s`` seconds of wall clock and once at ``deadline``, then stop.
+    """Call :meth:`checkpoint` every ``interval_s`` seconds of wall clock and once at ``deadline``, then stop; a run
+    that ends before its deadline (its agent-steps done) checkpoints once more at its end.
 
     :param out: the run's folder.
     :param interval_s: seconds between checkpoints.
@@ -26,6 +27,7 @@ class SittingCallback(BaseCallback):
         super().__init__()
         self.out, self.interval_s, self.deadline, self.wall_offset = out, interval_s, deadline, wall_offset
         self.started = self.last = time.time()
+        self.saved_at: int | None = None  # num_timesteps of the last checkpoint
 
     def wall(self, now: float) -> float:
         """Wall-clock seconds of the whole run at ``now``."""
@@ -37,7 +39,13 @@ class SittingCallback(BaseCallback):
         if now - self.last >= self.interval_s or done:
             self.last = now
             self.checkpoint(now)
+            self.saved_at = self.model.num_timesteps
         return not done
+
+    def _on_training_end(self) -> None:
+        if self.saved_at != self.model.num_timesteps:  # the last steps are not in a checkpoint yet
+            self.checkpoint(time.time())
+            self.saved_at = self.model.num_timesteps
 
     def checkpoint(self, now: float) -> None:
         raise NotImplementedError

@@ -1,0 +1,41 @@
+"""The long-run scripts' sitting callback (benchmarks/sittings.py): no finished step is left out of a checkpoint."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from sittings import SittingCallback  # noqa: E402
+
+from sb3_sacha import SACHA, AgentVecEnv  # noqa: E402
+from sb3_sacha.envs import make_pomapf  # noqa: E402
+
+SMALL = {"features_dim": 16, "channels": 4, "num_heads": 2}
+
+
+class Recorder(SittingCallback):
+    def __init__(self, *args: float) -> None:
+        super().__init__(Path("."), *args)
+        self.saved: list[int] = []
+
+    def checkpoint(self, now: float) -> None:
+        self.saved.append(self.model.num_timesteps)
+
+
+def small_model() -> SACHA:
+    venv = AgentVecEnv([lambda: make_pomapf("POMAPF-v0", num_agents=2, map_size=6, density=0.1, max_episode_steps=8)])
+    return SACHA("AttnPolicy", venv, learning_starts=20, batch_size=8, buffer_size=500, seed=0,
+                 policy_kwargs={"features_extractor_kwargs": SMALL})
+
+
+@pytest.mark.parametrize("deadline_s", [3600.0, 0.0])
+def test_a_sitting_checkpoints_its_last_step_whether_it_ends_by_its_steps_or_by_its_deadline(deadline_s: float) -> None:
+    model = small_model()
+    recorder = Recorder(3600.0, time.time() + deadline_s, 0.0)
+    model.learn(40, callback=recorder)
+    assert recorder.saved and recorder.saved[-1] == model.num_timesteps
+    assert len(recorder.saved) == len(set(recorder.saved))  # the end is saved once
