@@ -3,6 +3,8 @@ observations, the SACHA(C) decoder, and the defaults recorded in (and restored f
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch as th
@@ -21,6 +23,8 @@ from sb3_sacha.sacha.policies import (
     with_architecture,
 )
 
+#: model files saved by earlier versions (benchmarks/models/README.md)
+REFERENCE_MODELS = Path(__file__).resolve().parents[1] / "benchmarks" / "models"
 SMALL = {"features_dim": 16, "channels": 4, "num_heads": 2}
 
 
@@ -210,8 +214,10 @@ def test_the_shipped_models_keep_their_architecture() -> None:
     from sb3_sacha import load_pretrained
 
     sacha, sacha_c = load_pretrained("sacha"), load_pretrained("sacha_c")
-    for model in (sacha, sacha_c):
+    legacy = SACHA.load(REFERENCE_MODELS / "sacha_c_reference.zip")  # saved before the options were recorded
+    for model in (sacha, sacha_c, legacy):
         extractor = model.policy.actor.extractor
         assert extractor.slot_memory == "own_slot" and extractor.attention.norm is not None
-    assert sacha.policy.actor_target is not None and sacha.actor_loss == "counterfactual"  # trained by SACHA's own loss
-    assert sacha_c.policy.actor_target is None  # saved before the options were recorded: the values it was built with
+    for model in (sacha, sacha_c):  # trained by SACHA's own loss
+        assert model.policy.actor_target is not None and model.actor_loss == "counterfactual"
+    assert legacy.policy.actor_target is None  # the values it was built with

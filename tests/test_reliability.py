@@ -244,7 +244,8 @@ def test_the_heuristic_normalisation_is_recorded_and_checked(tmp_path) -> None:
     assert SACHA.load(path, env=tiny_venv(heuristic_norm="global")).heuristic_norm == "global"
     with pytest.raises(ValueError, match="heuristic_norm='global'"):
         SACHA.load(path, env=tiny_venv())
-    assert SACHA.load(pretrained_path("sacha_c"), env=tiny_venv()).heuristic_norm is None  # saved before the record
+    legacy = Path(__file__).resolve().parents[1] / "benchmarks" / "models" / "sacha_c_reference.zip"
+    assert SACHA.load(legacy, env=tiny_venv()).heuristic_norm is None  # saved before the record
 
 
 def test_a_safely_loaded_model_trains_and_predicts_on_more_rows(tmp_path) -> None:
