@@ -6,9 +6,9 @@ R=benchmarks/runs/reference
 PY=.venv/bin/python
 PAPER='{"gamma": 0.99, "ent_coef": 0.01, "greedy_rollouts": 0.0, "policy_kwargs": {"n_critics": 1, "critic_observation": "members", "features_extractor_kwargs": {"attention_residual": false, "slot_memory": "every_slot"}}}'
 SPLIT='{"policy_kwargs": {"features_extractor_kwargs": {"slot_memory": "every_slot", "slot_memory_weights": "split"}}}'
-run() {  # name policy kwargs env_kwargs
+run() {  # name policy kwargs env_kwargs [seed]
   /usr/bin/time -f "%e s wall, %U s user" $PY benchmarks/learning.py --task reference --policy $2 --steps 300000 \
-    --eval-every 50000 --threads 1 --kwargs "$3" --env-kwargs "$4" --save $R/$1.zip > $R/$1.log 2>&1
+    --eval-every 50000 --threads 1 --seed ${5:-0} --kwargs "$3" --env-kwargs "$4" --save $R/$1.zip > $R/$1.log 2>&1
   $PY benchmarks/learning.py --task reference --load $R/$1.zip --episodes 500 --threads 1 --env-kwargs "$4" >> $R/$1.log 2>&1
 }
 names=("$@")
@@ -19,6 +19,7 @@ for name in "${names[@]}"; do
     comm_paper_defaults) run $name AttnCommPolicy '{}' '{}' & ;;
     attn_paper_literal) run $name AttnPolicy "$PAPER" '{"heuristic_norm": "global"}' & ;;
     attn_split_memory) run $name AttnPolicy "$SPLIT" '{}' & ;;
+    attn_split_memory_seed1) run $name AttnPolicy "$SPLIT" '{}' 1 & ;;
     comm_split_memory) run $name AttnCommPolicy "$SPLIT" '{}' & ;;
   esac
 done
