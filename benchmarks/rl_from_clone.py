@@ -137,7 +137,7 @@ def main() -> None:
         parser.error("--clone is needed for the first sitting")
     wall_offset = float(getattr(model, "wall_clock_s", 0.0))
     progress = Progress(args.out, args.checkpoint_minutes * 60, time.time() + args.hours * 3600, wall_offset,
-                        instance=np.asarray(venv.agent_instance))
+                        instance=venv.layout.row_instance)
     remaining = args.total - model.num_timesteps  # --total counts the whole run, so the schedules span all sittings
     if remaining <= 0:
         parser.error(f"the run has {model.num_timesteps} agent-steps, --total {args.total}: raise --total to go on")

@@ -118,6 +118,7 @@ class POMAPFEnv(gym.Env):
         if num_agents is None:
             raise ValueError("num_agents must be a positive integer when no instance is given, got None")
         self.num_agents = _check_int("num_agents", num_agents, 1)
+        self._layout = RowLayout([self.num_agents])
         self.fov_size = _check_int("fov_size", fov_size, 3)
         self.num_neighbors = _check_int("num_neighbors", num_neighbors, 1)
         self.heuristic_norm = heuristic_norm
@@ -226,7 +227,7 @@ class POMAPFEnv(gym.Env):
     @property
     def layout(self) -> RowLayout:
         """The row layout of this environment's agents: one instance of ``num_agents`` rows."""
-        return RowLayout([self.num_agents])
+        return self._layout
 
     def instance_views(self) -> list[InstanceView]:
         """The live state of this environment's instance, as one :class:`~sb3_sacha.envs.view.InstanceView` (index 0,
@@ -244,7 +245,10 @@ class POMAPFEnv(gym.Env):
     @property
     def positions(self) -> np.ndarray:
         """(n, 2) current cells (row, col)."""
-        return self.instance_views()[0].positions
+        world = self._batch.world
+        if not world.instances:
+            raise RuntimeError("call reset() first")
+        return world.positions()[world.layout.slice(self._index)]
 
     def render(self) -> str | np.ndarray | None:
         if self.render_mode is None:

@@ -139,7 +139,7 @@ class AgentVecEnv(VecEnv):
     def num_instances(self) -> int:
         return self.layout.num_instances
 
-    # the layout's arrays under their former names, still read by the evaluation, SACHA and the benchmarks
+    # the layout's arrays under the VecEnv's public names
     @property
     def agent_counts(self) -> np.ndarray:
         """(instances,) agents of each environment: ``layout.counts``."""

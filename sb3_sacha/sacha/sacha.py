@@ -625,14 +625,14 @@ class SACHA(OffPolicyAlgorithm):
         if trusted:
             objects = dict(custom_objects or {})
             data, _, _ = load_from_zip_file(reader(), device="cpu", custom_objects=objects)
-            stored = (data or {}).get("observation_space")
+            # a file saved before the rename of two keys (the safe path renames them in safe_load)
+            stored = rename_legacy_observation_keys((data or {}).get("observation_space"))
             if "policy_kwargs" not in objects:
                 objects["policy_kwargs"] = (data or {}).get("policy_kwargs")
         else:  # keyword arguments replace their fields after loading (as in SB3): those are not read from the file
             given = {key: value for key, value in kwargs.items() if key in raw}
             objects = safe_load.safe_custom_objects(raw, label, {**given, **(custom_objects or {})})
             stored = objects.get("observation_space")
-        stored = rename_legacy_observation_keys(stored)  # a file saved before the rename of two keys
         if stored is not None:
             objects["observation_space"] = stored
         policy_kwargs = objects.get("policy_kwargs", raw.get("policy_kwargs"))
