@@ -13,6 +13,11 @@ critic learns the clone's values, and a KL term towards the frozen clone (``anch
 keeps it near the clone while the critic catches up. A sitting ends at its ``--hours`` or when the run reaches
 ``--total``; to go on past it, raise ``--total`` (the anchor's line then stretches to the new end).
 
+A resumed sitting may change two settings of the run, both recorded in the model and the log: ``--target-entropy``
+(a constant the temperature aims at from now on) and ``--anchor-now`` (a constant anchor weight from now on, e.g. a
+floor under the line that has run its course). Copy the checkpoint to a new ``--out`` folder first to keep the run
+that led to it.
+
 Every ``--checkpoint-minutes`` the model (policy, target networks, anchor, optimisers, temperature,
 ``num_timesteps``) goes to ``OUT/checkpoint.zip`` and one line to ``OUT/progress.csv``: wall clock, agent-steps,
 gradient steps, the training success of the random-map and warehouse instances over their last episodes, the
@@ -34,6 +39,7 @@ from warm_start import TASK_POOL, make_env
 
 from sb3_sacha import SACHA
 from sb3_sacha.common.callbacks import finished_episodes
+from sb3_sacha.sacha.sacha import make_target_entropy_schedule
 
 FIELDS = ("wall_s", "agent_steps", "n_updates", "random_success", "warehouse_success", "warehouse_avg_step",
           "episodes", "ent_coef", "entropy", "actor_loss", "critic_loss")
@@ -74,6 +80,19 @@ def build(args: Any, venv: Any) -> SACHA:
     model.pretrain_settings = clone.pretrain_settings
     model.clone_entropy = entropy
     return model
+
+
+def retune(model: SACHA, args: Any) -> None:
+    """Apply a resumed sitting's ``--target-entropy`` and ``--anchor-now`` to the loaded model, and say so."""
+    if args.target_entropy is not None:
+        model.target_entropy = args.target_entropy
+        model.target_entropy_schedule = make_target_entropy_schedule(args.target_entropy, int(model.action_space.n))
+        print(f"target entropy from now on: {args.target_entropy} nats", flush=True)
+    if args.anchor_now is not None:
+        if args.anchor_now < 0:
+            raise SystemExit(f"rl_from_clone: --anchor-now must be >= 0, got {args.anchor_now}")
+        model.anchor_coef = args.anchor_now
+        print(f"anchor weight from now on: {args.anchor_now}", flush=True)
 
 
 class Progress(SittingCallback):
@@ -120,7 +139,9 @@ def main() -> None:
     parser.add_argument("--anchor-start", type=float, default=1.0)
     parser.add_argument("--anchor-end", type=float, default=0.1)
     parser.add_argument("--ent-coef", type=float, default=0.02, help="initial temperature")
-    parser.add_argument("--target-entropy", type=float, default=None, help="default: the clone's measured entropy")
+    parser.add_argument("--target-entropy", type=float, default=None,
+                        help="first sitting: default the clone's measured entropy; resumed: the new constant target")
+    parser.add_argument("--anchor-now", type=float, default=None, help="resumed: a constant anchor weight from now on")
     parser.add_argument("--entropy-steps", type=int, default=40)
     parser.add_argument("--learning-rate", type=float, default=1e-4)
     parser.add_argument("--batch-size", type=int, default=360, help="agent rows per gradient step")
@@ -131,6 +152,7 @@ def main() -> None:
     resuming = model is not None
     if model is not None:
         print(f"resuming {checkpoint} at {model.num_timesteps} agent-steps, {model._n_updates} gradient steps", flush=True)
+        retune(model, args)
     elif args.clone:
         model = build(args, venv)
     else:

@@ -39,3 +39,22 @@ def test_a_sitting_checkpoints_its_last_step_whether_it_ends_by_its_steps_or_by_
     model.learn(40, callback=recorder)
     assert recorder.saved and recorder.saved[-1] == model.num_timesteps
     assert len(recorder.saved) == len(set(recorder.saved))  # the end is saved once
+
+
+def test_a_resumed_sitting_retunes_the_target_entropy_and_the_anchor_and_the_saved_model_keeps_them(tmp_path: Path) -> None:
+    from types import SimpleNamespace
+
+    from rl_from_clone import retune
+
+    model = small_model()
+    retune(model, SimpleNamespace(target_entropy=0.12, anchor_now=0.3))
+    assert [model.target_entropy_schedule(progress) for progress in (1.0, 0.0)] == pytest.approx([0.12, 0.12])
+    assert model._anchor_weight(0.9) == pytest.approx(0.3) and model._anchor_weight(0.1) == pytest.approx(0.3)
+    model.save(tmp_path / "m.zip")
+    loaded = SACHA.load(tmp_path / "m.zip")
+    assert loaded.target_entropy_schedule(0.7) == pytest.approx(0.12) and loaded.anchor_coef == pytest.approx(0.3)
+    untouched = small_model()
+    retune(untouched, SimpleNamespace(target_entropy=None, anchor_now=None))
+    assert untouched.anchor_coef == 0.0 and untouched.target_entropy == "auto"
+    with pytest.raises(SystemExit, match="--anchor-now"):
+        retune(untouched, SimpleNamespace(target_entropy=None, anchor_now=-1.0))

@@ -1,6 +1,7 @@
 #!/bin/bash
 # The reference-task runs of docs/benchmarks.md ("The paper's algorithm by default"): one torch / numba thread each,
-# side by side. Usage: benchmarks/runs/reference/run.sh [NAME ...] (default: the first three).
+# side by side. Usage: benchmarks/runs/reference/run.sh [NAME ...] (default: the first three); one name at a time
+# runs them one after another: for n in A B; do benchmarks/runs/reference/run.sh $n; done
 export NUMBA_NUM_THREADS=1 OMP_NUM_THREADS=1
 R=benchmarks/runs/reference
 PY=.venv/bin/python
@@ -21,6 +22,7 @@ for name in "${names[@]}"; do
     attn_split_memory) run $name AttnPolicy "$SPLIT" '{}' & ;;
     attn_split_memory_seed1) run $name AttnPolicy "$SPLIT" '{}' 1 & ;;
     comm_split_memory) run $name AttnCommPolicy "$SPLIT" '{}' & ;;
+    attn_paper_defaults_seed1) run $name AttnPolicy '{}' '{}' 1 & ;;
   esac
 done
 wait
