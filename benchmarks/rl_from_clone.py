@@ -13,6 +13,11 @@ critic learns the clone's values, and a KL term towards the frozen clone (``anch
 keeps it near the clone while the critic catches up. A sitting ends at its ``--hours`` or when the run reaches
 ``--total``; to go on past it, raise ``--total`` (the anchor's line then stretches to the new end).
 
+The ablations of docs/results.md change one setting of the first sitting: ``--actor-loss`` (Eq. 5-6's
+counterfactual, or a named variant), ``--critic-scope`` (the agent-centred critic, or an independent one) and
+``--hurl-lambda`` (Eq. 1's lambda, 1 turning the shaping off). They are written to ``OUT/run.json`` and read back by
+every later sitting, which refuses a different value.
+
 A resumed sitting may change two settings of the run, both recorded in the model and the log: ``--target-entropy``
 (a constant the temperature aims at from now on) and ``--anchor-now`` (a constant anchor weight from now on, e.g. a
 floor under the line that has run its course). Copy the checkpoint to a new ``--out`` folder first to keep the run
@@ -26,8 +31,10 @@ temperature and the losses. The replay buffer is not saved; a resumed sitting re
 
 from __future__ import annotations
 
+import json
 import time
 from collections import deque
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -39,7 +46,8 @@ from warm_start import TASK_POOL, make_env
 
 from sb3_sacha import SACHA
 from sb3_sacha.common.callbacks import finished_episodes
-from sb3_sacha.sacha.sacha import make_target_entropy_schedule
+from sb3_sacha.sacha.policies import CRITIC_SCOPES
+from sb3_sacha.sacha.sacha import ACTOR_LOSSES, make_target_entropy_schedule
 
 FIELDS = ("wall_s", "agent_steps", "n_updates", "random_success", "warehouse_success", "warehouse_avg_step",
           "episodes", "ent_coef", "entropy", "actor_loss", "critic_loss")
@@ -65,9 +73,9 @@ def build(args: Any, venv: Any) -> SACHA:
     clone = SACHA.load(args.clone, env=venv)
     entropy = clone_entropy(clone, args.entropy_steps) if args.target_entropy is None else args.target_entropy
     print(f"clone {args.clone}: {clone.pretrain_timesteps} agent-steps of warm start, entropy {entropy:.3f} nats", flush=True)
-    policy_kwargs = {**clone.policy_kwargs, "target_actor": True}
+    policy_kwargs = {**clone.policy_kwargs, "target_actor": True, "critic_scope": args.critic_scope}
     model = SACHA(
-        type(clone.policy), venv, actor_loss="counterfactual", policy_kwargs=policy_kwargs, seed=args.seed,
+        type(clone.policy), venv, actor_loss=args.actor_loss, policy_kwargs=policy_kwargs, seed=args.seed,
         learning_rate=args.learning_rate, buffer_size=args.buffer_size, learning_starts=2 * args.batch_size,
         batch_size=args.batch_size, train_freq=args.train_freq, gradient_steps=1, greedy_rollouts=0.0,
         ent_coef=f"auto_{args.ent_coef}", target_entropy=entropy, actor_delay=args.actor_delay,
@@ -80,6 +88,30 @@ def build(args: Any, venv: Any) -> SACHA:
     model.pretrain_settings = clone.pretrain_settings
     model.clone_entropy = entropy
     return model
+
+
+#: the first sitting's settings that every later sitting keeps (OUT/run.json), with their defaults
+RUN_SETTINGS = {"actor_loss": "counterfactual", "critic_scope": "subgroup", "hurl_lambda": 0.1}
+
+
+def run_settings(args: Any, parser: Any) -> None:
+    """Fill ``args`` with the run's :data:`RUN_SETTINGS` from ``OUT/run.json`` (written by the first sitting); a
+    resumed sitting given a different value is refused before any work."""
+    path = args.out / "run.json"
+    recorded = json.loads(path.read_text()) if path.exists() else None
+    for key, default in RUN_SETTINGS.items():
+        given = getattr(args, key)
+        if recorded is not None and key in recorded:
+            if given is not None and given != recorded[key]:
+                parser.error(f"--{key.replace('_', '-')} {given}: the run in {args.out} has {recorded[key]}")
+            setattr(args, key, recorded[key])
+        elif given is None:
+            setattr(args, key, default)
+    if not 0.0 <= args.hurl_lambda <= 1.0:
+        parser.error(f"--hurl-lambda {args.hurl_lambda}: must lie in [0, 1]")
+    if recorded is None and not (args.out / "checkpoint.zip").exists():
+        args.out.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps({key: getattr(args, key) for key in RUN_SETTINGS}, indent=1) + "\n")
 
 
 def retune(model: SACHA, args: Any) -> None:
@@ -147,8 +179,12 @@ def main() -> None:
     parser.add_argument("--batch-size", type=int, default=360, help="agent rows per gradient step")
     parser.add_argument("--train-freq", type=int, default=2, help="vector steps per gradient step")
     parser.add_argument("--buffer-size", type=int, default=1_000_000)
+    parser.add_argument("--actor-loss", default=None, choices=ACTOR_LOSSES, help="first sitting (default counterfactual)")
+    parser.add_argument("--critic-scope", default=None, choices=CRITIC_SCOPES, help="first sitting (default subgroup)")
+    parser.add_argument("--hurl-lambda", type=float, default=None, help="Eq. 1's lambda (default 0.1; 1: no shaping)")
     args = parser.parse_args()
-    checkpoint, venv, model = open_sitting(args, make_env)
+    run_settings(args, parser)
+    checkpoint, venv, model = open_sitting(args, partial(make_env, hurl_lambda=args.hurl_lambda))
     resuming = model is not None
     if model is not None:
         print(f"resuming {checkpoint} at {model.num_timesteps} agent-steps, {model._n_updates} gradient steps", flush=True)

@@ -36,11 +36,13 @@ TASK_POOL: list[tuple[str | int, float | None, int, int]] = [
 FIELDS = ("wall_s", "agent_steps", "beta", "loss", "accuracy", "train_success", "episodes")
 
 
-def make_env(seed: int) -> AgentVecEnv:
+def make_env(seed: int, hurl_lambda: float = 0.1) -> AgentVecEnv:
+    """The pool's AgentVecEnv, seeded; ``hurl_lambda`` is Eq. 1's lambda (1: no shaping)."""
+
     def builder(task: tuple[str | int, float | None, int, int]):
         source, density, agents, limit = task
         grid = RandomGridSampler(int(source), density) if density is not None else source
-        return lambda: POMAPFEnv(grid, num_agents=agents, max_episode_steps=limit)
+        return lambda: POMAPFEnv(grid, num_agents=agents, max_episode_steps=limit, hurl_lambda=hurl_lambda)
 
     venv = AgentVecEnv([builder(task) for task in TASK_POOL])
     venv.seed(seed)

@@ -221,3 +221,37 @@ def test_the_shipped_models_keep_their_architecture() -> None:
     for model in (sacha, sacha_c):  # trained by SACHA's own loss
         assert model.policy.actor_target is not None and model.actor_loss == "counterfactual"
     assert legacy.policy.actor_target is None  # the values it was built with
+
+
+@pytest.mark.parametrize("scope", ["subgroup", "own"])
+def test_an_independent_critic_ignores_the_neighbours_and_the_agent_centred_one_reads_them(scope: str) -> None:
+    sacha = model(critic_scope=scope)
+    obs = crowded_observation(sacha)
+    row = int(th.nonzero(obs.neighbor_rows[:, 1] >= 0)[0, 0])
+    actions = th.zeros(obs.fov.shape[0], dtype=th.long)
+
+    def q(fov: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        changed = obs._replace(fov=fov)
+        with th.no_grad():
+            return sacha.critic(changed, neighbor_action_onehot(actions, changed))[:, row]
+
+    base = q(obs.fov, actions)
+    window = obs.fov.clone()
+    window[row, 1] = th.rand_like(window[row, 1])  # the neighbour's map in agent row's window
+    moved = actions.clone()
+    moved[obs.neighbor_rows[row, 1]] = 3  # the neighbour's action
+    own = obs.fov.clone()
+    own[row, 0] = th.rand_like(own[row, 0])  # agent row's own map
+    assert th.allclose(q(window, actions), base) == (scope == "own")
+    assert th.allclose(q(obs.fov, moved), base) == (scope == "own")
+    assert not th.allclose(q(own, actions), base)
+
+
+def test_the_critic_scope_trains_saves_and_loads(tmp_path) -> None:
+    sacha = model(critic_scope="own").learn(60)
+    sacha.save(tmp_path / "m.zip")
+    loaded = SACHA.load(tmp_path / "m.zip")
+    assert loaded.policy.critic_scope == "own" and loaded.policy.critic.scope == "own"
+    assert loaded.policy.critic_target.scope == "own"
+    with pytest.raises(ValueError, match="critic_scope"):
+        model(critic_scope="team")

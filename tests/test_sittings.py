@@ -58,3 +58,25 @@ def test_a_resumed_sitting_retunes_the_target_entropy_and_the_anchor_and_the_sav
     assert untouched.anchor_coef == 0.0 and untouched.target_entropy == "auto"
     with pytest.raises(SystemExit, match="--anchor-now"):
         retune(untouched, SimpleNamespace(target_entropy=None, anchor_now=-1.0))
+
+
+def test_the_first_sittings_ablation_settings_are_kept_by_every_later_sitting(tmp_path: Path) -> None:
+    import argparse
+
+    from rl_from_clone import RUN_SETTINGS, run_settings
+
+    parser = argparse.ArgumentParser()
+    first = argparse.Namespace(out=tmp_path / "run", actor_loss="expected", critic_scope=None, hurl_lambda=1.0)
+    run_settings(first, parser)
+    assert (first.actor_loss, first.critic_scope, first.hurl_lambda) == ("expected", RUN_SETTINGS["critic_scope"], 1.0)
+    (tmp_path / "run" / "checkpoint.zip").write_bytes(b"")  # the first sitting has saved
+    later = argparse.Namespace(out=tmp_path / "run", actor_loss=None, critic_scope=None, hurl_lambda=None)
+    run_settings(later, parser)
+    assert vars(later) == vars(first)
+    with pytest.raises(SystemExit):
+        run_settings(argparse.Namespace(out=tmp_path / "run", actor_loss="counterfactual", critic_scope=None,
+                                        hurl_lambda=None), parser)
+    with pytest.raises(SystemExit):
+        run_settings(argparse.Namespace(out=tmp_path / "other", actor_loss=None, critic_scope=None, hurl_lambda=1.5),
+                     parser)
+    assert not (tmp_path / "other").exists()  # refused before any work

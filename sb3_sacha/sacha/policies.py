@@ -280,6 +280,9 @@ DECODER_INPUTS = ("both", "communicated")
 #: what the critic's slot k encodes: ``"own_window"`` (member k's heuristic map in agent i's window, slot k of o_i)
 #: or ``"members"`` (member k's own observation of itself: slot 0 of o_k, its own map in its own window)
 CRITIC_OBSERVATIONS = ("own_window", "members")
+#: whom the critic's Q_i conditions on: i's subgroup and their actions (the paper's agent-centred critic), or i alone
+#: (an independent critic Q_i(o_i, a_i), the ablation of Section VI)
+CRITIC_SCOPES = ("subgroup", "own")
 
 
 class SACHAActor(nn.Module):
@@ -335,14 +338,19 @@ class AgentCentredCritic(nn.Module):
     :param own_hidden_size: size of the agent's own actor hidden state the critic reads (``critic_memory``); 0: none.
     :param attention_residual: residual connection and LayerNorm around the attention.
     :param observation: one of :data:`CRITIC_OBSERVATIONS`.
+    :param scope: one of :data:`CRITIC_SCOPES`: ``"own"`` masks the other members' tokens and actions out, so that
+        Q_i depends on agent i's observation and own action only.
     """
 
     def __init__(self, fov_size: int, features_dim: int = 128, channels: int = 32, residual_blocks: int = 0,
                  num_heads: int = 2, n_critics: int = 2, shared_encoder: SlotEncoder | None = None,
-                 own_hidden_size: int = 0, attention_residual: bool = True, observation: str = "own_window") -> None:
+                 own_hidden_size: int = 0, attention_residual: bool = True, observation: str = "own_window",
+                 scope: str = "subgroup") -> None:
         super().__init__()
         check_choice("critic_observation", observation, CRITIC_OBSERVATIONS)
+        check_choice("critic_scope", scope, CRITIC_SCOPES)
         self.observation = observation
+        self.scope = scope
         # a shared encoder (the actor's) is used detached and kept out of this module's parameters
         self._shared_encoder = (shared_encoder,) if shared_encoder is not None else None
         self.encoder = SlotEncoder(fov_size, channels, residual_blocks, features_dim) if shared_encoder is None else None
@@ -368,8 +376,10 @@ class AgentCentredCritic(nn.Module):
         ``own_hidden`` (B, D): the agent's own actor hidden state after this observation, needed when the critic
         reads it (``critic_memory``).
         """
-        fov = obs.fov
-        if self.observation == "members":  # member k's own map (slot 0 of its row), all members' rows in the batch
+        fov, slot_mask = obs.fov, obs.slot_mask
+        if self.scope == "own":  # an independent critic: agent i's own token only, no neighbour actions
+            fov, slot_mask, neighbor_actions = fov[:, :1], th.ones_like(slot_mask[:, :1]), neighbor_actions[:, :1] * 0.0
+        elif self.observation == "members":  # member k's own map (slot 0 of its row), all members' rows in the batch
             fov = obs.fov[obs.neighbor_rows.clamp(min=0), 0] * obs.slot_mask[:, :, None, None, None]
         if self._shared_encoder is not None:
             with th.no_grad():
@@ -383,7 +393,7 @@ class AgentCentredCritic(nn.Module):
             encoded = th.cat([own, encoded[:, 1:]], dim=1)
         tokens = th.cat([encoded, neighbor_actions], dim=-1)
         return th.stack([
-            decoder(attention(th.relu(embed(tokens)), obs.slot_mask))
+            decoder(attention(th.relu(embed(tokens)), slot_mask))
             for embed, attention, decoder in zip(self.action_tokens, self.attentions, self.decoders)
         ])
 
@@ -446,6 +456,8 @@ class SACHAPolicy(BasePolicy):
     :param critic_memory: the critic also reads the agent's own actor hidden state (its observation history,
         detached).
     :param critic_observation: what the critic encodes of each subgroup member, one of :data:`CRITIC_OBSERVATIONS`.
+    :param critic_scope: whom Q_i conditions on, one of :data:`CRITIC_SCOPES` (``"subgroup"``: the paper's
+        agent-centred critic; ``"own"``: an independent critic, for the ablation).
     :param decoder_input: what the SACHA(C) decoder reads, one of :data:`DECODER_INPUTS`.
     :param anchor_actor: keep a frozen copy of the actor, the anchor of SACHA's ``anchor_coef`` (set by SACHA).
     :param optimizer_class: the optimizer of the actor and of the critic.
@@ -469,6 +481,7 @@ class SACHAPolicy(BasePolicy):
         target_actor: bool = True,
         critic_memory: bool = False,
         critic_observation: str = "own_window",
+        critic_scope: str = "subgroup",
         decoder_input: str = "both",
         anchor_actor: bool = False,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
@@ -497,6 +510,7 @@ class SACHAPolicy(BasePolicy):
         self.target_actor = target_actor
         self.critic_memory = critic_memory
         self.critic_observation = critic_observation
+        self.critic_scope = critic_scope
         self.decoder_input = decoder_input
         self.anchor_actor = anchor_actor
         self._build(lr_schedule)
@@ -521,6 +535,7 @@ class SACHAPolicy(BasePolicy):
             raise ValueError("critic_memory needs an actor with memory")
         critic_kwargs["own_hidden_size"] = self.actor.extractor.features_dim if self.critic_memory else 0
         critic_kwargs["observation"] = self.critic_observation
+        critic_kwargs["scope"] = self.critic_scope
         self.critic = AgentCentredCritic(side, n_critics=self.n_critics, shared_encoder=shared, **critic_kwargs)
         self.critic_target = AgentCentredCritic(side, n_critics=self.n_critics, shared_encoder=shared, **critic_kwargs)
         self.critic_target.load_state_dict(self.critic.state_dict())
@@ -555,6 +570,7 @@ class SACHAPolicy(BasePolicy):
             target_actor=self.target_actor,
             critic_memory=self.critic_memory,
             critic_observation=self.critic_observation,
+            critic_scope=self.critic_scope,
             decoder_input=self.decoder_input,
             anchor_actor=self.anchor_actor,
             optimizer_class=self.optimizer_class,
