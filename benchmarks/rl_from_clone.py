@@ -18,10 +18,11 @@ counterfactual, or a named variant), ``--critic-scope`` (the agent-centred criti
 ``--hurl-lambda`` (Eq. 1's lambda, 1 turning the shaping off). They are written to ``OUT/run.json`` and read back by
 every later sitting, which refuses a different value.
 
-A resumed sitting may change two settings of the run, both recorded in the model and the log: ``--target-entropy``
-(a constant the temperature aims at from now on) and ``--anchor-now`` (a constant anchor weight from now on, e.g. a
-floor under the line that has run its course). Copy the checkpoint to a new ``--out`` folder first to keep the run
-that led to it.
+A resumed sitting may change three settings of the run, recorded in the model and the log: ``--target-entropy``
+(a constant the temperature aims at from now on), ``--ent-coef-now`` (the temperature itself, which the learned
+update moves slowly: about ``--learning-rate`` in log alpha per gradient step) and ``--anchor-now`` (a constant
+anchor weight from now on, e.g. a floor under the line that has run its course). Copy the checkpoint to a new
+``--out`` folder first to keep the run that led to it.
 
 Every ``--checkpoint-minutes`` the model (policy, target networks, anchor, optimisers, temperature,
 ``num_timesteps``) goes to ``OUT/checkpoint.zip`` and one line to ``OUT/progress.csv``: wall clock, agent-steps,
@@ -115,11 +116,18 @@ def run_settings(args: Any, parser: Any) -> None:
 
 
 def retune(model: SACHA, args: Any) -> None:
-    """Apply a resumed sitting's ``--target-entropy`` and ``--anchor-now`` to the loaded model, and say so."""
+    """Apply a resumed sitting's ``--target-entropy``, ``--ent-coef-now`` and ``--anchor-now`` to the loaded model, and
+    say so."""
     if args.target_entropy is not None:
         model.target_entropy = args.target_entropy
         model.target_entropy_schedule = make_target_entropy_schedule(args.target_entropy, int(model.action_space.n))
         print(f"target entropy from now on: {args.target_entropy} nats", flush=True)
+    if getattr(args, "ent_coef_now", None) is not None:
+        if not args.ent_coef_now > 0 or model.log_ent_coef is None:
+            raise SystemExit(f"rl_from_clone: --ent-coef-now must be > 0 on a learned temperature, got {args.ent_coef_now}")
+        with th.no_grad():
+            model.log_ent_coef.fill_(float(np.log(args.ent_coef_now)))
+        print(f"temperature set to {args.ent_coef_now}", flush=True)
     if args.anchor_now is not None:
         if args.anchor_now < 0:
             raise SystemExit(f"rl_from_clone: --anchor-now must be >= 0, got {args.anchor_now}")
@@ -174,6 +182,7 @@ def main() -> None:
     parser.add_argument("--target-entropy", type=float, default=None,
                         help="first sitting: default the clone's measured entropy; resumed: the new constant target")
     parser.add_argument("--anchor-now", type=float, default=None, help="resumed: a constant anchor weight from now on")
+    parser.add_argument("--ent-coef-now", type=float, default=None, help="resumed: set the learned temperature to this")
     parser.add_argument("--entropy-steps", type=int, default=40)
     parser.add_argument("--learning-rate", type=float, default=1e-4)
     parser.add_argument("--batch-size", type=int, default=360, help="agent rows per gradient step")

@@ -47,12 +47,14 @@ def test_a_resumed_sitting_retunes_the_target_entropy_and_the_anchor_and_the_sav
     from rl_from_clone import retune
 
     model = small_model()
-    retune(model, SimpleNamespace(target_entropy=0.12, anchor_now=0.3))
+    retune(model, SimpleNamespace(target_entropy=0.12, anchor_now=0.3, ent_coef_now=0.01))
+    assert model._alpha().item() == pytest.approx(0.01)
     assert [model.target_entropy_schedule(progress) for progress in (1.0, 0.0)] == pytest.approx([0.12, 0.12])
     assert model._anchor_weight(0.9) == pytest.approx(0.3) and model._anchor_weight(0.1) == pytest.approx(0.3)
     model.save(tmp_path / "m.zip")
     loaded = SACHA.load(tmp_path / "m.zip")
     assert loaded.target_entropy_schedule(0.7) == pytest.approx(0.12) and loaded.anchor_coef == pytest.approx(0.3)
+    assert loaded._alpha().item() == pytest.approx(0.01)
     untouched = small_model()
     retune(untouched, SimpleNamespace(target_entropy=None, anchor_now=None))
     assert untouched.anchor_coef == 0.0 and untouched.target_entropy == "auto"
