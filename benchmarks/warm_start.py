@@ -74,7 +74,9 @@ def main() -> None:
     if model is not None:
         print(f"resuming {checkpoint} at {model.pretrain_timesteps} agent-steps", flush=True)
     else:
-        model = SACHA(args.policy, venv, seed=args.seed)
+        # the shipped models' recipe: one memory per agent (the library's default is now per slot)
+        own_slot = {"features_extractor_kwargs": {"slot_memory": "own_slot"}}
+        model = SACHA(args.policy, venv, seed=args.seed, policy_kwargs=own_slot)
     wall_offset = float(getattr(model, "wall_clock_s", 0.0))
     deadline = time.time() + args.hours * 3600
     progress = Progress(args.out, args.checkpoint_minutes * 60, deadline, wall_offset)

@@ -416,7 +416,7 @@ CASES = [
     Case("api-predict-state", "a memory of the wrong shape", "`model.predict(obs, state=np.zeros((6, 7)))`",
          lambda c: raises(predict(lambda o: o, state=np.zeros((6, 7))))),
     Case("api-predict-start", "episode_start of the wrong length", "`model.predict(obs, state, episode_start=[True])`",
-         lambda c: raises(predict(lambda o: o, state=np.zeros((6, 16)), episode_start=np.ones(1, dtype=bool)))),
+         lambda c: raises(predict(lambda o: o, state=np.zeros((6, 51)), episode_start=np.ones(1, dtype=bool)))),
     Case("api-predict-rows", "neighbour rows outside the batch", "`model.predict(obs with every neighbor_rows 12)`",
          lambda c: raises(predict(lambda o: {**o, "neighbor_rows": np.full_like(o["neighbor_rows"], 12)}))),
     # the Python API: loading

@@ -80,7 +80,8 @@ def test_a_slot_memory_follows_its_neighbour_and_a_newcomer_starts_from_zero() -
 
 
 def test_every_slot_runs_the_gru_and_carries_each_memory_with_its_neighbour() -> None:
-    extractor = model(features_extractor_kwargs={"slot_memory": "every_slot"}).policy.actor.extractor
+    shared = {"slot_memory": "every_slot", "slot_memory_weights": "shared"}
+    extractor = model(features_extractor_kwargs=shared).policy.actor.extractor
     assert extractor.hidden_size == 3 * (SMALL["features_dim"] + 1)
     first, second = hand_made([[0, 1, 2]]), hand_made([[0, 2, 1]])  # the two neighbours swap slots
     second = second._replace(neighbor_rows=th.tensor([[0, 2, 1]]))
@@ -96,10 +97,11 @@ def test_every_slot_runs_the_gru_and_carries_each_memory_with_its_neighbour() ->
 
 
 def test_split_slot_memory_runs_the_own_slot_and_the_neighbour_slots_through_their_own_grus() -> None:
-    shared = model(features_extractor_kwargs={"slot_memory": "every_slot"}).policy.actor.extractor
-    assert shared.slot_memory_weights == "shared" and shared.neighbor_memory is None  # the paper's one encoder
-    split = {"slot_memory": "every_slot", "slot_memory_weights": "split"}
-    extractor = model(features_extractor_kwargs=split).policy.actor.extractor
+    paper = {"slot_memory": "every_slot", "slot_memory_weights": "shared"}
+    shared = model(features_extractor_kwargs=paper).policy.actor.extractor
+    assert shared.neighbor_memory is None  # the paper's one encoder
+    extractor = model().policy.actor.extractor  # the default
+    assert (extractor.slot_memory, extractor.slot_memory_weights) == ("every_slot", "split")
     assert extractor.neighbor_memory is not None and extractor.hidden_size == shared.hidden_size
     first, second = hand_made([[0, 1, 2]]), hand_made([[0, 2, 1]])
     second = second._replace(neighbor_rows=th.tensor([[0, 2, 1]]))
@@ -117,8 +119,8 @@ def test_split_slot_memory_runs_the_own_slot_and_the_neighbour_slots_through_the
 
 
 def test_own_slot_memory_is_one_memory_per_agent() -> None:
-    extractor = model().policy.actor.extractor  # the default
-    assert extractor.slot_memory == "own_slot" and extractor.hidden_size == SMALL["features_dim"]
+    extractor = model(features_extractor_kwargs={"slot_memory": "own_slot"}).policy.actor.extractor
+    assert extractor.hidden_size == SMALL["features_dim"] and extractor.neighbor_memory is None
     obs = hand_made([[0, 1, 2], [1, 0, -1], [2, 0, -1]])
     with th.no_grad():
         _, state = extractor.forward_memory(obs, None)

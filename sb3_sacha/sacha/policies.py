@@ -201,8 +201,8 @@ class HeuristicAttentionExtractor(BaseFeaturesExtractor):
         num_heads: int = 2,
         memory: bool = True,
         attention_residual: bool = True,
-        slot_memory: str = "own_slot",
-        slot_memory_weights: str = "shared",
+        slot_memory: str = "every_slot",
+        slot_memory_weights: str = "split",
     ) -> None:
         check_choice("slot_memory", slot_memory, SLOT_MEMORIES)
         check_choice("slot_memory_weights", slot_memory_weights, SLOT_MEMORY_WEIGHTS)
@@ -408,7 +408,7 @@ def neighbor_action_onehot(actions: th.Tensor, obs: MultiAgentObservation) -> th
 
 #: the architecture options a model file records (:func:`with_architecture` writes them out explicitly), with their
 #: defaults
-ARCHITECTURE = {"target_actor": True, "attention_residual": True, "slot_memory": "own_slot", "slot_memory_weights": "shared"}
+ARCHITECTURE = {"target_actor": True, "attention_residual": True, "slot_memory": "every_slot", "slot_memory_weights": "split"}
 #: the values of those options for a model file whose ``policy_kwargs`` lack them
 LEGACY_ARCHITECTURE = {"target_actor": False, "attention_residual": True, "slot_memory": "own_slot",
                        "slot_memory_weights": "shared"}

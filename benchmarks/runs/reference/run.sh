@@ -5,7 +5,7 @@
 export NUMBA_NUM_THREADS=1 OMP_NUM_THREADS=1
 R=benchmarks/runs/reference
 PY=.venv/bin/python
-PAPER='{"gamma": 0.99, "ent_coef": 0.01, "greedy_rollouts": 0.0, "policy_kwargs": {"n_critics": 1, "critic_observation": "members", "features_extractor_kwargs": {"attention_residual": false, "slot_memory": "every_slot"}}}'
+PAPER='{"gamma": 0.99, "ent_coef": 0.01, "greedy_rollouts": 0.0, "policy_kwargs": {"n_critics": 1, "critic_observation": "members", "features_extractor_kwargs": {"attention_residual": false, "slot_memory": "every_slot", "slot_memory_weights": "shared"}}}'
 SPLIT='{"policy_kwargs": {"features_extractor_kwargs": {"slot_memory": "every_slot", "slot_memory_weights": "split"}}}'
 run() {  # name policy kwargs env_kwargs [seed]
   /usr/bin/time -f "%e s wall, %U s user" $PY benchmarks/learning.py --task reference --policy $2 --steps 300000 \

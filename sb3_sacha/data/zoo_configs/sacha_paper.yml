@@ -11,7 +11,8 @@
 #   * the heuristic channel normalised as in the authors' code (heuristic_norm global; the paper does not fix it);
 #   * the attended tokens summed, without the residual connection and LayerNorm the default keeps around the
 #     attention (attention_residual False; learning needs them, docs/algorithm.md);
-#   * a GRU memory per slot (slot_memory every_slot; the default keeps one per agent, docs/algorithm.md).
+#   * a GRU memory per slot with one GRU for all slots (slot_memory every_slot, slot_memory_weights shared; the default
+#     gives the neighbour slots a second GRU, docs/algorithm.md).
 # Already the paper's form by default: the counterfactual actor loss (Eq. 5-6), the target actor in Eq. 3, 1-step TD
 #   targets.
 # Not fixed by the paper, kept from the defaults: the "compact" network widths ("paper" gives the authors' widths, slow
@@ -20,7 +21,7 @@
 POMAPF-v0:
   n_timesteps: 300000
   policy: AttnPolicy
-  policy_kwargs: "dict(preset='compact', n_critics=1, critic_observation='members', target_actor=True, features_extractor_kwargs=dict(slot_memory='every_slot', attention_residual=False))"
+  policy_kwargs: "dict(preset='compact', n_critics=1, critic_observation='members', target_actor=True, features_extractor_kwargs=dict(slot_memory='every_slot', slot_memory_weights='shared', attention_residual=False))"
   n_envs: 8
   gamma: 0.99
   ent_coef: 0.01
@@ -37,7 +38,7 @@ POMAPF-v0:
 POMAPF-Curriculum-v0:
   n_timesteps: !!float 2e7
   policy: AttnPolicy
-  policy_kwargs: "dict(preset='compact', n_critics=1, critic_observation='members', target_actor=True, features_extractor_kwargs=dict(slot_memory='every_slot', attention_residual=False))"
+  policy_kwargs: "dict(preset='compact', n_critics=1, critic_observation='members', target_actor=True, features_extractor_kwargs=dict(slot_memory='every_slot', slot_memory_weights='shared', attention_residual=False))"
   gamma: 0.99
   ent_coef: 0.01
   greedy_rollouts: 0.0
