@@ -82,3 +82,14 @@ def test_the_first_sittings_ablation_settings_are_kept_by_every_later_sitting(tm
         run_settings(argparse.Namespace(out=tmp_path / "other", actor_loss=None, critic_scope=None, hurl_lambda=1.5),
                      parser)
     assert not (tmp_path / "other").exists()  # refused before any work
+
+
+def test_sampling_at_a_temperature_sharpens_or_flattens_the_samples_and_leaves_the_argmax() -> None:
+    import torch as th
+    from sampling_temperature import tempered
+
+    logits = th.log(th.tensor([[0.6, 0.1, 0.1, 0.1, 0.1]])).expand(4000, 5)
+    th.manual_seed(0)
+    share = {tau: float((tempered(tau).__func__(logits, False) == 0).float().mean()) for tau in (0.25, 1.0, 4.0)}
+    assert share[0.25] > 0.95 and abs(share[1.0] - 0.6) < 0.05 and share[4.0] < 0.35
+    assert bool((tempered(0.25).__func__(logits, True) == 0).all())
