@@ -115,6 +115,16 @@ def run_settings(args: Any, parser: Any) -> None:
         path.write_text(json.dumps({key: getattr(args, key) for key in RUN_SETTINGS}, indent=1) + "\n")
 
 
+def check_retune(args: Any, parser: Any) -> None:
+    """Refuse, before any work, a ``--target-entropy``, ``--ent-coef-now`` or ``--anchor-now`` out of its range."""
+    if args.target_entropy is not None and not np.isfinite(args.target_entropy):
+        parser.error(f"--target-entropy {args.target_entropy}: must be a finite number")
+    if args.ent_coef_now is not None and not (np.isfinite(args.ent_coef_now) and args.ent_coef_now > 0):
+        parser.error(f"--ent-coef-now {args.ent_coef_now}: must be a positive finite number")
+    if args.anchor_now is not None and not (np.isfinite(args.anchor_now) and args.anchor_now >= 0):
+        parser.error(f"--anchor-now {args.anchor_now}: must be a finite number >= 0")
+
+
 def retune(model: SACHA, args: Any) -> None:
     """Apply a resumed sitting's ``--target-entropy``, ``--ent-coef-now`` and ``--anchor-now`` to the loaded model, and
     say so."""
@@ -123,14 +133,12 @@ def retune(model: SACHA, args: Any) -> None:
         model.target_entropy_schedule = make_target_entropy_schedule(args.target_entropy, int(model.action_space.n))
         print(f"target entropy from now on: {args.target_entropy} nats", flush=True)
     if getattr(args, "ent_coef_now", None) is not None:
-        if not args.ent_coef_now > 0 or model.log_ent_coef is None:
-            raise SystemExit(f"rl_from_clone: --ent-coef-now must be > 0 on a learned temperature, got {args.ent_coef_now}")
+        if model.log_ent_coef is None:
+            raise SystemExit(f"rl_from_clone: --ent-coef-now {args.ent_coef_now} needs a learned temperature")
         with th.no_grad():
             model.log_ent_coef.fill_(float(np.log(args.ent_coef_now)))
         print(f"temperature set to {args.ent_coef_now}", flush=True)
     if args.anchor_now is not None:
-        if args.anchor_now < 0:
-            raise SystemExit(f"rl_from_clone: --anchor-now must be >= 0, got {args.anchor_now}")
         model.anchor_coef = args.anchor_now
         print(f"anchor weight from now on: {args.anchor_now}", flush=True)
 
@@ -192,6 +200,7 @@ def main() -> None:
     parser.add_argument("--critic-scope", default=None, choices=CRITIC_SCOPES, help="first sitting (default subgroup)")
     parser.add_argument("--hurl-lambda", type=float, default=None, help="Eq. 1's lambda (default 0.1; 1: no shaping)")
     args = parser.parse_args()
+    check_retune(args, parser)
     run_settings(args, parser)
     checkpoint, venv, model = open_sitting(args, partial(make_env, hurl_lambda=args.hurl_lambda))
     resuming = model is not None

@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -26,10 +27,10 @@ class Recorder(SittingCallback):
         self.saved.append(self.model.num_timesteps)
 
 
-def small_model() -> SACHA:
+def small_model(**kwargs: Any) -> SACHA:
     venv = AgentVecEnv([lambda: make_pomapf("POMAPF-v0", num_agents=2, map_size=6, density=0.1, max_episode_steps=8)])
     return SACHA("AttnPolicy", venv, learning_starts=20, batch_size=8, buffer_size=500, seed=0,
-                 policy_kwargs={"features_extractor_kwargs": SMALL})
+                 policy_kwargs={"features_extractor_kwargs": SMALL}, **kwargs)
 
 
 @pytest.mark.parametrize("deadline_s", [3600.0, 0.0])
@@ -58,8 +59,23 @@ def test_a_resumed_sitting_retunes_the_target_entropy_and_the_anchor_and_the_sav
     untouched = small_model()
     retune(untouched, SimpleNamespace(target_entropy=None, anchor_now=None))
     assert untouched.anchor_coef == 0.0 and untouched.target_entropy == "auto"
-    with pytest.raises(SystemExit, match="--anchor-now"):
-        retune(untouched, SimpleNamespace(target_entropy=None, anchor_now=-1.0))
+    with pytest.raises(SystemExit, match="learned temperature"):
+        retune(small_model(ent_coef=0.05), SimpleNamespace(target_entropy=None, anchor_now=None, ent_coef_now=0.01))
+
+
+@pytest.mark.parametrize("flag, value", [("anchor_now", -1.0), ("ent_coef_now", 0.0), ("ent_coef_now", float("nan")),
+                                         ("target_entropy", float("inf"))])
+def test_a_retune_flag_out_of_range_is_refused_before_any_work(flag: str, value: float, capsys) -> None:
+    import argparse
+
+    from rl_from_clone import check_retune
+
+    args = argparse.Namespace(target_entropy=None, ent_coef_now=None, anchor_now=None)
+    check_retune(args, argparse.ArgumentParser())  # nothing given: nothing to refuse
+    setattr(args, flag, value)
+    with pytest.raises(SystemExit):
+        check_retune(args, argparse.ArgumentParser())
+    assert f"--{flag.replace('_', '-')}" in capsys.readouterr().err
 
 
 def test_the_first_sittings_ablation_settings_are_kept_by_every_later_sitting(tmp_path: Path) -> None:
