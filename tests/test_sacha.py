@@ -457,6 +457,21 @@ def test_actor_delay_trains_only_the_critic_first() -> None:
         small_model(anchor_coef=-0.5)
 
 
+def test_actor_lr_scale_sets_the_actors_rate_only_and_is_saved(tmp_path) -> None:
+    sacha = small_model(actor_lr_scale=4.0, learning_rate=1e-3).learn(90)
+    assert sacha._n_updates > 0
+    assert [group["lr"] for group in sacha.actor.optimizer.param_groups] == [pytest.approx(4e-3)]
+    assert [group["lr"] for group in sacha.critic.optimizer.param_groups] == [pytest.approx(1e-3)]
+    assert [group["lr"] for group in sacha.ent_coef_optimizer.param_groups] == [pytest.approx(1e-3)]
+    sacha.save(tmp_path / "scaled.zip")
+    assert SACHA.load(tmp_path / "scaled.zip").actor_lr_scale == 4.0
+    plain = small_model(learning_rate=1e-3).learn(90)
+    assert [group["lr"] for group in plain.actor.optimizer.param_groups] == [pytest.approx(1e-3)]
+    for bad in (0.0, -1.0, float("nan"), "2"):
+        with pytest.raises(ValueError, match="actor_lr_scale"):
+            small_model(actor_lr_scale=bad)
+
+
 def test_anchor_kl_is_the_kl_from_the_anchor_and_keeps_the_actor_near_it(tmp_path) -> None:
     from sb3_sacha.sacha import losses
 

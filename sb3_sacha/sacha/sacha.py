@@ -17,7 +17,13 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.save_util import load_from_pkl, load_from_zip_file
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.common.utils import ConstantSchedule, LinearSchedule, configure_logger, polyak_update
+from stable_baselines3.common.utils import (
+    ConstantSchedule,
+    LinearSchedule,
+    configure_logger,
+    polyak_update,
+    update_learning_rate,
+)
 from torch.nn import functional as F
 
 from sb3_sacha.common.buffers import MultiAgentReplayBuffer
@@ -239,6 +245,8 @@ class SACHA(OffPolicyAlgorithm):
     :param anchor_coef: weight of KL(pi_anchor || pi) added to the actor loss, a number or a function of the progress
         remaining; pi_anchor is a frozen copy of the actor taken when ``learn`` first runs with a positive weight
         (e.g. the warm-started clone) and saved with the policy; 0 is the paper's actor loss
+    :param actor_lr_scale: the actor's learning rate as a multiple of ``learning_rate`` (critic and temperature keep
+        ``learning_rate``); 1 is one rate for all, as in SB3's SAC and the paper
     :param replay_buffer_class: a :class:`~sb3_sacha.common.buffers.MultiAgentReplayBuffer` subclass (None: that
         class): the critic needs whole vector steps in a batch, which SB3's buffers do not sample
     :param replay_buffer_kwargs: keyword arguments to pass to the replay buffer on creation
@@ -267,6 +275,7 @@ class SACHA(OffPolicyAlgorithm):
     actor_neighbor_actions: str = "replay"
     actor_delay: int = 0
     anchor_coef: float | Schedule = 0.0
+    actor_lr_scale: float = 1.0
     pretrain_timesteps: int = 0  # agent-steps of planner warm start (pretrain)
     pretrain_total: int = 0  # agent-steps over which the warm start's expert share anneals
     pretrain_settings: dict[str, Any] | None = None
@@ -293,6 +302,7 @@ class SACHA(OffPolicyAlgorithm):
         actor_neighbor_actions: str = "replay",
         actor_delay: int = 0,
         anchor_coef: float | Schedule = 0.0,
+        actor_lr_scale: float = 1.0,
         replay_buffer_class: type[MultiAgentReplayBuffer] | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -315,6 +325,8 @@ class SACHA(OffPolicyAlgorithm):
                              f"vector steps in a batch), got {replay_buffer_class!r}")
         if not callable(anchor_coef) and not (_is_real(anchor_coef) and anchor_coef >= 0):
             raise ValueError(f"SACHA: anchor_coef must be a number >= 0 or a schedule, got {anchor_coef!r}")
+        if not (_is_real(actor_lr_scale) and actor_lr_scale > 0):
+            raise ValueError(f"SACHA: actor_lr_scale must be a positive finite number, got {actor_lr_scale!r}")
         super().__init__(
             policy,
             as_agent_vec_env(env),
@@ -348,6 +360,7 @@ class SACHA(OffPolicyAlgorithm):
         self.actor_neighbor_actions = actor_neighbor_actions
         self.actor_delay = int(actor_delay)
         self.anchor_coef = anchor_coef
+        self.actor_lr_scale = float(actor_lr_scale)
         self.log_ent_coef: th.Tensor | None = None
         self.ent_coef_optimizer: th.optim.Optimizer | None = None
         self._last_hidden: np.ndarray | None = None
@@ -451,6 +464,9 @@ class SACHA(OffPolicyAlgorithm):
         if self.ent_coef_optimizer is not None:
             optimizers.append(self.ent_coef_optimizer)
         self._update_learning_rate(optimizers)
+        if self.actor_lr_scale != 1.0:
+            actor_rate = self.actor_lr_scale * self.lr_schedule(self._current_progress_remaining)
+            update_learning_rate(self.actor.optimizer, actor_rate)
         logs: dict[str, list[float]] = {key: [] for key in TRAIN_LOGS}
         for _ in range(gradient_steps):
             self._gradient_step(self.replay_buffer.sample(batch_size), logs)  # type: ignore[union-attr]
