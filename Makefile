@@ -38,6 +38,7 @@ train-demo: $(STAMP)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
+	$(VENV)/bin/mypy sb3_sacha
 
 bench: $(STAMP)
 	$(VPY) benchmarks/env_speed.py

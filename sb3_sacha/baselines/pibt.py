@@ -136,7 +136,7 @@ def _candidate_order(grid: np.ndarray, distances: np.ndarray, positions: np.ndar
     distance = np.where(usable, distances[np.arange(n)[:, None], r, c], np.inf)
     tie = rng.random((n, N_ACTIONS)) if rng is not None else np.broadcast_to(np.arange(N_ACTIONS, dtype=float), (n, N_ACTIONS))
     if preferences is None:
-        keys = (tie, distance, ~usable)
+        keys: tuple[np.ndarray, ...] = (tie, distance, ~usable)
     else:
         keys = (tie, distance, -preferences, ~usable)
     order = np.lexsort(keys, axis=-1)  # the last key is the primary one: usable cells first

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch as th
@@ -131,7 +131,7 @@ class MultiAgentReplayBuffer(BaseBuffer):
             raise ValueError("optimize_memory_usage is not supported by MultiAgentReplayBuffer")
         if not isinstance(observation_space, spaces.Dict) or "fov" not in observation_space.spaces:
             raise ValueError("MultiAgentReplayBuffer needs the AgentVecEnv row observation space (a Dict with 'fov')")
-        slots, _, side, _ = observation_space["fov"].shape
+        slots, _, side, _ = cast(spaces.Box, observation_space["fov"]).shape
         self.buffer_size = max(buffer_size // n_envs, 2)
         self.hidden_size = hidden_size
         self.handle_timeout_termination = handle_timeout_termination
@@ -209,7 +209,7 @@ class MultiAgentReplayBuffer(BaseBuffer):
         instance_start = obs.instance_start.cpu().numpy()
         counts = np.bincount(instance_start, minlength=instance_start.max() + 1)[instance_start].astype(np.float32)
         weights = (1.0 / counts) / np.mean(1.0 / counts)
-        common = dict(
+        common: dict[str, Any] = dict(
             observations=obs,
             actions=self.to_torch(self.actions[steps].reshape(-1).astype(np.int64)),
             hidden=self.to_torch(self.hidden[steps].reshape(len(steps) * self.n_envs, -1).astype(np.float32)),

@@ -4,7 +4,7 @@ and the one conversion of an environment's observation into them."""
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, TypeVar, overload
 
 import numpy as np
 import torch as th
@@ -21,7 +21,14 @@ POMAPF_KEYS = ("fov", "neighbor_agents")
 LEGACY_OBSERVATION_KEYS = {"group": "instance_start", "neighbors": "neighbor_agents"}
 
 
-def rename_legacy_observation_keys(space: spaces.Space) -> spaces.Space:
+_T = TypeVar("_T")
+
+
+@overload
+def rename_legacy_observation_keys(space: spaces.Dict) -> spaces.Dict: ...
+@overload
+def rename_legacy_observation_keys(space: _T) -> _T: ...
+def rename_legacy_observation_keys(space: Any) -> Any:
     """``space`` with the former names of its keys (:data:`LEGACY_OBSERVATION_KEYS`) replaced by today's: the
     observation space of a model file saved before the rename as the one the environments have now.
 

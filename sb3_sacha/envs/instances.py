@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import SupportsInt, cast
+
 import numpy as np
 from scipy import ndimage
 
@@ -92,7 +94,7 @@ def validate_instance(grid: np.ndarray, starts: np.ndarray, goals: np.ndarray) -
 def _check_n_agents(n_agents: object, n_free: int) -> int:
     if not is_integer(n_agents) or not 1 <= n_agents <= n_free:  # type: ignore[operator]
         raise ValueError(f"n_agents must be an integer in [1, {n_free}] (the free cells), got {n_agents!r}")
-    return int(n_agents)
+    return int(cast(SupportsInt, n_agents))
 
 
 def _goals_in_components(

@@ -16,7 +16,7 @@ try:  # pragma: no cover - exercised through the backend switch
 
     HAVE_NUMBA = os.environ.get("SB3_SACHA_BACKEND", "numba") != "numpy"
 except ImportError:  # pragma: no cover
-    numba = None
+    numba = None  # type: ignore[assignment]
     HAVE_NUMBA = False
 
 

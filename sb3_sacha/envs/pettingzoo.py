@@ -6,7 +6,7 @@ ImportError that says so.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from gymnasium import spaces
@@ -46,7 +46,7 @@ class POMAPFParallelEnv(ParallelEnv):
     metadata = {"render_modes": ["ansi", "rgb_array"], "name": "pomapf_v0", "is_parallelizable": True}
 
     def __init__(self, env: POMAPFEnv) -> None:
-        env = env.unwrapped if hasattr(env, "unwrapped") else env
+        env = cast(POMAPFEnv, env.unwrapped) if hasattr(env, "unwrapped") else env  # checked just below
         if not isinstance(env, POMAPFEnv):
             raise TypeError(f"POMAPFParallelEnv needs a POMAPFEnv, got {type(env).__name__}")
         self.env = env

@@ -6,7 +6,7 @@ import dataclasses
 import math
 import numbers
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
@@ -45,7 +45,8 @@ def _check_int(name: str, value: Any, low: int) -> int:
 
 def _check_unit(name: str, value: Any) -> float:
     """``value`` as a float, or ValueError unless it is a finite number in [0, 1]."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value) or not 0 <= value <= 1:
+    if (isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value)
+            or not 0 <= cast(float, value) <= 1):
         raise ValueError(f"POMAPFEnv: {name} must be a number in [0, 1], got {value!r}")
     return float(value)
 
@@ -110,7 +111,7 @@ class POMAPFEnv(gym.Env):
         if starts is not None:
             if callable(self._map_source):
                 raise ValueError("a fixed instance (starts, goals) needs a fixed grid, not a map sampler")
-            self._fixed_instance = make_instance(self._map_source, starts, goals)
+            self._fixed_instance = make_instance(self._map_source, starts, cast(np.ndarray, goals))
             n = self._fixed_instance.num_agents
             if num_agents is not None and num_agents != n:
                 raise ValueError(f"num_agents={num_agents} does not match the {n} given starts")
@@ -133,7 +134,7 @@ class POMAPFEnv(gym.Env):
         self._initial_seed = seed
         self._needs_reset = True
         n = self.num_agents
-        per_agent = agent_observation_space(self.num_neighbors, self.fov_size, n)
+        per_agent = cast("dict[str, spaces.Box]", agent_observation_space(self.num_neighbors, self.fov_size, n))
         self.observation_space = spaces.Dict(
             {
                 key: spaces.Box(space.low.min(), space.high.max(), shape=(n, *space.shape), dtype=space.dtype)

@@ -7,10 +7,10 @@ the :class:`~sb3_sacha.envs.curriculum_vec_env.CurriculumVecEnv`).
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 from stable_baselines3.common.vec_env import VecEnv
@@ -93,7 +93,7 @@ def make_pomapf(env_id: str, **kwargs: Any) -> POMAPFEnv:
         raise ValueError(f"unknown environment id {env_id!r}: {error}") from error
     entry_point = spec.entry_point
     creator = gym.envs.registration.load_env_creator(entry_point) if isinstance(entry_point, str) else entry_point
-    env = creator(**{**spec.kwargs, **kwargs})
+    env = cast("Callable[..., Any]", creator)(**{**spec.kwargs, **kwargs})
     if not isinstance(env, POMAPFEnv):
         raise TypeError(f"{env_id!r} does not build a POMAPFEnv")
     return env

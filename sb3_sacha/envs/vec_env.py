@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
@@ -218,7 +218,8 @@ class AgentVecEnv(VecEnv):
             raise RuntimeError("call reset() before step()")
         actions = np.asarray(self._actions).reshape(-1)
         if actions.shape != (self.num_envs,):
-            raise ValueError(f"AgentVecEnv expects one action per row ({self.num_envs}), got shape {np.shape(self._actions)}")
+            raise ValueError(f"AgentVecEnv expects one action per row ({self.num_envs}), "
+                             f"got shape {np.shape(cast(np.ndarray, self._actions))}")
         batch = self._batch
         rewards, terminated, truncated, _ = batch.step(actions)
         finished = terminated | truncated
@@ -250,7 +251,8 @@ class AgentVecEnv(VecEnv):
                 info["is_success"] = metrics["success"]  # SB3 logs rollout/success_rate from it
                 info["instance"], info["row_layout"] = int(b), self.layout
                 position += 1
-        batch.replace_instances(indices, self._new_instances(indices), [self.envs[b].rules for b in indices])
+        batch.replace_instances(cast("Sequence[int]", indices), self._new_instances(indices),
+                                [self.envs[b].rules for b in indices])
         self._check_layout()
         self._episode_start[indices] = now
         for key, value in self._observe(rows).items():
@@ -290,11 +292,11 @@ class AgentVecEnv(VecEnv):
         return [env_util.is_wrapped(env, wrapper_class) for env in given]
 
     # ------------------------------------------------------------------ rendering
-    def get_images(self) -> Sequence[np.ndarray | None]:
+    def get_images(self) -> Sequence[np.ndarray]:
         """One RGB image per instance (not per row)."""
         return [render_rgb(view.grid, view.positions, view.goals) for view in self.instance_views()]
 
-    def render(self, mode: str | None = None) -> np.ndarray | str | None:
+    def render(self, mode: str | None = None) -> np.ndarray | str | None:  # type: ignore[override]  # "ansi": a str
         mode = mode or self.render_mode
         if mode == "ansi":
             return "\n\n".join(render_ansi(view.grid, view.positions, view.goals) for view in self.instance_views())

@@ -12,7 +12,7 @@ import os
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 from gymnasium import spaces
@@ -81,7 +81,7 @@ def sacha_probability_function(model: Any) -> ProbabilityFunction | None:
 def _space_summary(space: spaces.Space) -> str:
     if not isinstance(space, spaces.Dict):
         return type(space).__name__
-    return ", ".join(f"{key} {tuple(sub.shape)}" for key, sub in sorted(space.spaces.items()))
+    return ", ".join(f"{key} {tuple(cast(spaces.Box, sub).shape)}" for key, sub in sorted(space.spaces.items()))
 
 
 def check_observation_space(model_space: spaces.Space, fov_size: int, num_neighbors: int, source: str) -> None:
@@ -91,7 +91,8 @@ def check_observation_space(model_space: spaces.Space, fov_size: int, num_neighb
     """
     expected = row_observation_space(num_neighbors, fov_size, 1, 1)
     same = isinstance(model_space, spaces.Dict) and set(model_space.spaces) == set(expected.spaces) and all(
-        tuple(model_space[key].shape) == tuple(sub.shape) and model_space[key].dtype == sub.dtype
+        tuple(cast(spaces.Box, model_space[key]).shape) == tuple(cast(spaces.Box, sub).shape)
+        and model_space[key].dtype == sub.dtype
         for key, sub in expected.spaces.items()
     )
     if not same:
@@ -145,6 +146,7 @@ class ActiveRowsModel:
         self.active: np.ndarray | None = None  # (rows,) bool, None = every row
 
     def _subset(self, observation: dict[str, np.ndarray], state: Any, episode_start: Any) -> tuple[np.ndarray, tuple]:
+        assert self.active is not None  # called only when some rows are inactive
         keep = np.flatnonzero(self.active)
         local = np.full(len(observation["fov"]), -1, dtype=np.int64)
         local[keep] = np.arange(len(keep))

@@ -11,7 +11,7 @@ always the expert's. The labelled steps are aggregated in a :class:`~sb3_sacha.c
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol, cast
 
 import numpy as np
 import torch as th
@@ -147,10 +147,12 @@ class _Cloner:
             beta = settings.beta(model.pretrain_timesteps / max(model.pretrain_total, 1))
             labels, _ = self.expert.predict(obs, None, episode_start, deterministic=True)
             labels = np.asarray(labels, dtype=np.int64).reshape(-1)
-            own, next_hidden = self.policy.predict(obs, hidden, deterministic=settings.learner_actions == "argmax")
+            own, next_hidden = self.policy.predict(cast("dict[str, np.ndarray]", obs), hidden,
+                                                   deterministic=settings.learner_actions == "argmax")
             actions = np.where(self.rng.random(self.rows) < beta, labels, own)
             new_obs, rewards, dones, infos = self.env.step(actions)
-            self.buffer.add(obs, new_obs, labels, rewards, dones, infos, hidden=hidden)
+            self.buffer.add(cast("dict[str, np.ndarray]", obs), cast("dict[str, np.ndarray]", new_obs), labels, rewards, dones,
+                            infos, hidden=hidden)
             if next_hidden is not None:
                 hidden = np.where(dones[:, None], 0.0, next_hidden).astype(np.float32)
             obs, episode_start = new_obs, dones.astype(bool)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch as th
@@ -134,7 +134,7 @@ def _check_state_and_flags(state: Any, episode_start: Any, deterministic: Any, r
     for name, value in (("episode_start", episode_start), ("deterministic", deterministic)):
         if value is None or isinstance(value, (bool, np.bool_)) or (name == "deterministic" and isinstance(value, int)):
             continue
-        got = _shape(value) if _shape(value) is not None else np.shape(value)
+        got = cast("tuple[int, ...]", _shape(value)) if _shape(value) is not None else np.shape(value)
         if tuple(got) != (rows,):
             raise ValueError(f"{name} has shape {tuple(got)}, expected ({rows},): one flag per row")
 
@@ -192,6 +192,8 @@ class HeuristicAttentionExtractor(BaseFeaturesExtractor):
         ``"split"`` the neighbour slots' GRU is the module ``neighbor_memory``.
     """
 
+    _observation_space: spaces.Dict
+
     def __init__(
         self,
         observation_space: spaces.Dict,
@@ -207,8 +209,8 @@ class HeuristicAttentionExtractor(BaseFeaturesExtractor):
         check_choice("slot_memory", slot_memory, SLOT_MEMORIES)
         check_choice("slot_memory_weights", slot_memory_weights, SLOT_MEMORY_WEIGHTS)
         super().__init__(observation_space, features_dim)
-        side = observation_space["fov"].shape[-1]
-        self.slots = int(observation_space["fov"].shape[0])
+        side = cast(spaces.Box, observation_space["fov"]).shape[-1]
+        self.slots = int(cast(spaces.Box, observation_space["fov"]).shape[0])
         self.slot_memory = slot_memory
         self.encoder = SlotEncoder(side, channels, residual_blocks, features_dim)
         self.memory = nn.GRUCell(features_dim, features_dim) if memory else None
@@ -295,13 +297,15 @@ class SACHAActor(nn.Module):
     :param decoder_input: one of :data:`DECODER_INPUTS` (with communication only).
     """
 
+    optimizer: th.optim.Optimizer  # set by SACHAPolicy
+
     def __init__(self, extractor: HeuristicAttentionExtractor, communication: bool = False, gcn_layers: int = 2,
                  gcn_activation: type[nn.Module] = nn.Sigmoid, decoder_input: str = "both") -> None:
         super().__init__()
         check_choice("decoder_input", decoder_input, DECODER_INPUTS)
         self.extractor = extractor
         dim = extractor.features_dim
-        self.radius = extractor._observation_space["fov"].shape[-1] // 2
+        self.radius = cast(spaces.Box, extractor._observation_space["fov"]).shape[-1] // 2
         self.communication = GraphConvolution(dim, gcn_layers, gcn_activation) if communication else None
         self.decoder_input = decoder_input
         both = communication and decoder_input == "both"
@@ -341,6 +345,8 @@ class AgentCentredCritic(nn.Module):
     :param scope: one of :data:`CRITIC_SCOPES`: ``"own"`` masks the other members' tokens and actions out, so that
         Q_i depends on agent i's observation and own action only.
     """
+
+    optimizer: th.optim.Optimizer  # set by SACHAPolicy
 
     def __init__(self, fov_size: int, features_dim: int = 128, channels: int = 32, residual_blocks: int = 0,
                  num_heads: int = 2, n_critics: int = 2, shared_encoder: SlotEncoder | None = None,
@@ -385,6 +391,7 @@ class AgentCentredCritic(nn.Module):
             with th.no_grad():
                 encoded = self._shared_encoder[0](fov)
         else:
+            assert self.encoder is not None  # the own encoder exists without a shared one
             encoded = self.encoder(fov)
         if self.hidden_projection is not None:
             if own_hidden is None:
@@ -465,6 +472,9 @@ class SACHAPolicy(BasePolicy):
     :param normalize_images: ignored (the observations are not images to normalise); kept for SB3's signature.
     """
 
+    observation_space: spaces.Dict
+    features_extractor_class: type[HeuristicAttentionExtractor]
+
     def __init__(
         self,
         observation_space: spaces.Dict,
@@ -526,10 +536,12 @@ class SACHAPolicy(BasePolicy):
         self.actor_anchor: SACHAActor | None = None
         if self.anchor_actor:
             self.make_anchor()
-        critic_kwargs = {key: self.features_extractor_kwargs[key]
-                         for key in ("features_dim", "channels", "residual_blocks", "num_heads", "attention_residual")
-                         if key in self.features_extractor_kwargs}
-        side = self.observation_space["fov"].shape[-1]
+        critic_kwargs: dict[str, Any] = {
+            key: self.features_extractor_kwargs[key]
+            for key in ("features_dim", "channels", "residual_blocks", "num_heads", "attention_residual")
+            if key in self.features_extractor_kwargs
+        }
+        side = cast(spaces.Box, self.observation_space["fov"]).shape[-1]
         shared = self.actor.extractor.encoder if self.share_features_extractor else None
         if self.critic_memory and not self.hidden_size:
             raise ValueError("critic_memory needs an actor with memory")
@@ -540,8 +552,8 @@ class SACHAPolicy(BasePolicy):
         self.critic_target = AgentCentredCritic(side, n_critics=self.n_critics, shared_encoder=shared, **critic_kwargs)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.train(False)
-        self.actor.optimizer = self.optimizer_class(self.actor.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
-        self.critic.optimizer = self.optimizer_class(self.critic.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
+        self.actor.optimizer = self.optimizer_class(self.actor.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
+        self.critic.optimizer = self.optimizer_class(self.critic.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
 
     @property
     def hidden_size(self) -> int:
@@ -633,8 +645,8 @@ class SACHAPolicy(BasePolicy):
         return self._logits(observation, state, episode_start)
 
     def _check(self, observation: Any, state: Any, episode_start: Any, deterministic: Any = False) -> None:
-        check_observation(observation, tuple(self.observation_space["fov"].shape), state, episode_start, self.hidden_size,
-                          deterministic)
+        check_observation(observation, tuple(cast(spaces.Box, self.observation_space["fov"]).shape), state, episode_start,
+                          self.hidden_size, deterministic)
 
     def _logits(self, observation: dict[str, np.ndarray], state: np.ndarray | None,
                 episode_start: np.ndarray | None) -> tuple[th.Tensor, np.ndarray | None]:

@@ -6,8 +6,9 @@ import io
 import math
 import numbers
 import pathlib
-from typing import Any, ClassVar, TypeVar
+from typing import Any, ClassVar, TypeVar, cast
 
+import gymnasium as gym
 import numpy as np
 import torch as th
 from gymnasium import spaces
@@ -84,7 +85,7 @@ def as_agent_vec_env(env: GymEnv | str | None) -> Any:
     if isinstance(env, str):
         return make_mapf_vec_env(env)
     if isinstance(getattr(env, "unwrapped", None), POMAPFEnv):  # a POMAPFEnv, or a gymnasium wrapper around one
-        return AgentVecEnv([lambda: env])
+        return AgentVecEnv([lambda: cast(gym.Env, env)])  # a VecEnv has no POMAPFEnv inside
     return env
 
 
@@ -265,6 +266,11 @@ class SACHA(OffPolicyAlgorithm):
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"AttnPolicy": AttnPolicy, "AttnCommPolicy": AttnCommPolicy}
     policy: SACHAPolicy
+    policy_class: type[SACHAPolicy]
+    observation_space: spaces.Dict
+    action_space: spaces.Discrete
+    replay_buffer: MultiAgentReplayBuffer | None  # type: ignore[assignment]
+    replay_buffer_class: type[MultiAgentReplayBuffer]  # type: ignore[assignment]
     actor: SACHAActor
     actor_target: SACHAActor | None
     critic: AgentCentredCritic
@@ -338,7 +344,7 @@ class SACHA(OffPolicyAlgorithm):
             gamma,
             train_freq,
             gradient_steps,
-            replay_buffer_class=replay_buffer_class or MultiAgentReplayBuffer,
+            replay_buffer_class=replay_buffer_class or MultiAgentReplayBuffer,  # type: ignore[arg-type]
             replay_buffer_kwargs=replay_buffer_kwargs,
             policy_kwargs=with_architecture(policy_kwargs),
             stats_window_size=stats_window_size,
@@ -402,12 +408,13 @@ class SACHA(OffPolicyAlgorithm):
     # ------------------------------------------------------------------ rollouts with the hidden state
     def _sample_action(self, learning_starts: int, action_noise: Any = None, n_envs: int = 1) -> tuple[np.ndarray, np.ndarray]:
         hidden = self._rollout_hidden()
+        last_obs = cast("dict[str, np.ndarray]", self._last_obs)  # the AgentVecEnv's row observation
         if self.num_timesteps < learning_starts:
             actions = np.random.randint(0, self.action_space.n, size=n_envs)
             # the GRU runs during warm-up too, so the first transitions store the hidden state the actor would have
-            _, next_hidden = self.policy.action_logits(self._last_obs, hidden) if self.policy.hidden_size else (None, None)
+            _, next_hidden = self.policy.action_logits(last_obs, hidden) if self.policy.hidden_size else (None, None)
         else:
-            actions, next_hidden = self.policy.predict(self._last_obs, hidden, deterministic=self._greedy_rows())
+            actions, next_hidden = self.policy.predict(last_obs, hidden, deterministic=self._greedy_rows())
         self._next_hidden = next_hidden if next_hidden is not None else hidden
         return actions, actions
 
@@ -591,7 +598,7 @@ class SACHA(OffPolicyAlgorithm):
         if not self._custom_logger:
             self._logger = configure_logger(self.verbose, self.tensorboard_log, tb_log_name, True)
         dump = _DumpEvery(log_interval)
-        callbacks = [dump] if callback is None else [callback, dump]
+        callbacks: list[BaseCallback] = [dump] if callback is None else [callback, dump]
         behaviour_clone(self, total_timesteps, expert, settings, CallbackList(callbacks), schedule_timesteps)
         return self
 
@@ -656,7 +663,7 @@ class SACHA(OffPolicyAlgorithm):
             objects["policy_kwargs"] = with_architecture(policy_kwargs, LEGACY_ARCHITECTURE)
         trained_norm = objects.get("heuristic_norm", raw.get("heuristic_norm"))
         if env is not None:
-            env = as_agent_vec_env(env)
+            env = cast(GymEnv, as_agent_vec_env(env))  # an environment in, an environment out
             if stored is not None and same_row_observation(stored, env.observation_space):
                 objects["observation_space"] = env.observation_space
             given_norm = _heuristic_norm_of(env)

@@ -34,6 +34,7 @@ import os
 import pathlib
 import pickletools
 import re
+import typing
 import zipfile
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -144,6 +145,7 @@ def describe_pickle(payload: bytes) -> Any:  # noqa: C901 - one branch per opcod
     """
     stack: list[Any] = []
     memo: dict[int, Any] = {}
+    arg: Any  # the opcode's argument: its type depends on the opcode (None for those without one)
     for opcode, arg, _ in pickletools.genops(payload):
         name = opcode.name
         if name in ("PROTO", "FRAME"):
@@ -178,7 +180,7 @@ def describe_pickle(payload: bytes) -> Any:  # noqa: C901 - one branch per opcod
             stack.append(())
         elif name in ("TUPLE1", "TUPLE2", "TUPLE3"):
             size = int(name[-1])
-            items = tuple(stack[-size:])
+            items: tuple[Any, ...] | list[Any] = tuple(stack[-size:])
             del stack[-size:]
             stack.append(items)
         elif name == "TUPLE":
@@ -346,7 +348,7 @@ def _rebuild_call(node: Call) -> Any:
     state = rebuild(node.state) if node.state is not None else {}
     if not isinstance(state, dict) or not all(isinstance(key, str) for key in state):
         raise _Refused(f"a malformed {qualified}")
-    obj = cls.__new__(cls)
+    obj = typing.cast(Any, cls).__new__(cls)  # the class's own __new__ (mypy would take type.__new__)
     if how == "setstate":
         obj.__setstate__(state)
     else:
@@ -387,7 +389,7 @@ def _observation_space(entry: dict[str, Any]) -> spaces.Dict:
     text = entry.get("spaces")
     if entry.get(":type:") != "<class 'gymnasium.spaces.dict.Dict'>" or not isinstance(text, str):
         raise _Refused(f"an observation space of type {entry.get(':type:')}")
-    boxes = {}
+    boxes: dict[str, spaces.Space] = {}
     for match in _BOX.finditer(text):
         shape = tuple(int(part) for part in match["shape"].split(",") if part.strip())
         dtype = np.dtype(match["dtype"])
@@ -546,7 +548,7 @@ class ModelInfo:
 
     @property
     def observation_space(self) -> spaces.Space:
-        return self.objects.get("observation_space", self.data.get("observation_space"))
+        return typing.cast(spaces.Space, self.objects.get("observation_space", self.data.get("observation_space")))
 
 
 def check_model_file(path: str | os.PathLike, provided: Iterable[str] = (), fields: bool = True) -> ModelInfo:

@@ -8,7 +8,7 @@ import sys
 import types
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from gymnasium import spaces
 from rl_zoo3.exp_manager import ExperimentManager
@@ -125,7 +125,7 @@ class SACHAExperimentManager(ExperimentManager):
         if not same_row_observation(stored, env.observation_space):
             stored_fov = stored["fov"] if isinstance(stored, spaces.Dict) and "fov" in stored.spaces else stored
             raise ZooConfigError(f"-i {self.trained_agent}: the model's observation ({stored_fov}) differs from the "
-                                 f"environment's ({env.observation_space['fov']})")
+                                 f"environment's ({cast(spaces.Dict, env.observation_space)['fov']})")
         trained = info.data.get("heuristic_norm")
         given = _heuristic_norm_of(env)
         if trained is not None and given is not None and trained != given:
