@@ -1,6 +1,6 @@
 """Training speed of ``SACHA.learn()`` at library defaults, and the cost of the network presets.
 
-    python benchmarks/train_speed.py [--steps 20000] [--policy AttnPolicy]
+    python benchmarks/train_speed.py [--steps 20000] [--policy AttnPolicy] [--kwargs '{"batch_size": 512}'] [--no-presets]
 
 Prints agent-steps/s and gradient steps/s of ``learn()`` on the reference task of benchmarks/learning.py (8 instances x 4
 agents, 8 x 8 maps, density 0.15), the share of wall time spent in the environment and the replay buffer, and
@@ -10,6 +10,7 @@ for both presets ("compact", "paper") the parameter count and the time of one ac
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from collections import defaultdict
 from collections.abc import Callable
@@ -43,9 +44,9 @@ def timed(owner: Any, name: str, totals: dict[str, float]) -> None:
     setattr(owner, name, wrapper)
 
 
-def learn_speed(policy: str, steps: int, share: bool = False) -> None:
+def learn_speed(policy: str, steps: int, share: bool = False, kwargs: dict[str, Any] | None = None) -> None:
     venv = reference_venv()
-    model = SACHA(policy, venv, seed=0, policy_kwargs={"share_features_extractor": share})
+    model = SACHA(policy, venv, seed=0, policy_kwargs={"share_features_extractor": share}, **(kwargs or {}))
     totals: dict[str, float] = defaultdict(float)
     timed(venv, "step_wait", totals)
     timed(model.replay_buffer, "add", totals)
@@ -93,10 +94,14 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=20_000)
     parser.add_argument("--policy", default="AttnPolicy")
     parser.add_argument("--share", action="store_true", help="critic shares the actor's encoder (detached)")
+    parser.add_argument("--kwargs", type=json.loads, default={}, help="SACHA keyword arguments (JSON)")
+    parser.add_argument("--no-presets", action="store_true", help="time learn() only")
     args = parser.parse_args()
     th.set_num_threads(2)
     np.random.seed(0)
-    learn_speed(args.policy, args.steps, args.share)
+    learn_speed(args.policy, args.steps, args.share, args.kwargs)
+    if args.no_presets:
+        return
     preset_costs()
     buffer = MultiAgentReplayBuffer(1_000_000, reference_venv().observation_space, reference_venv().action_space,
                                     n_envs=64, hidden_size=128)
