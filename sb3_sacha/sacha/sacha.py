@@ -217,8 +217,7 @@ class SACHA(OffPolicyAlgorithm):
         function of the current progress remaining (from 1 to 0); linear from 3e-4 to 3e-5 by default
     :param buffer_size: size of the replay buffer, in agent transitions
     :param learning_starts: how many agent-steps of random actions to collect before learning starts
-    :param batch_size: minibatch size of each gradient update, in agent rows (whole vector steps are sampled); 512,
-        twice SB3's SAC default, learns the reference task faster per sample (docs/benchmarks.md)
+    :param batch_size: minibatch size of each gradient update, in agent rows (whole vector steps are sampled)
     :param tau: the soft update coefficient ("Polyak update", between 0 and 1) of the target networks
     :param gamma: the discount factor of the TD target (Eq. 3); the environment's own ``gamma`` is the one of the
         reward shaping (Eq. 1)
@@ -295,7 +294,7 @@ class SACHA(OffPolicyAlgorithm):
         learning_rate: float | Schedule = DEFAULT_LEARNING_RATE,
         buffer_size: int = 1_000_000,
         learning_starts: int = 2_000,
-        batch_size: int = 512,
+        batch_size: int = 256,
         tau: float = 0.005,
         gamma: float = 0.95,
         train_freq: int | tuple[int, str] = 1,
@@ -466,7 +465,7 @@ class SACHA(OffPolicyAlgorithm):
             return self.log_ent_coef.detach().exp()
         return self.ent_coef_tensor
 
-    def train(self, gradient_steps: int, batch_size: int = 512) -> None:
+    def train(self, gradient_steps: int, batch_size: int = 256) -> None:
         self.policy.set_training_mode(True)
         optimizers = [self.actor.optimizer, self.critic.optimizer]
         if self.ent_coef_optimizer is not None:

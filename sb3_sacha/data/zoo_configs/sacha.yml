@@ -9,11 +9,11 @@
 #   agents moving into one free cell enters (docs/environment.md).
 # Not in the paper, chosen and tested on a 2-core Xeon (docs/benchmarks.md):
 #   * POMAPF-v0: the reference task of benchmarks/learning.py (8 instances of 4 agents, 8 x 8 maps, density 0.15,
-#     64 steps), 0.810 / 0.914 deterministic / stochastic success on 500 unseen instances after 300k agent-steps
+#     64 steps), 0.804 / 0.914 deterministic / stochastic success on 500 unseen instances after 300k agent-steps
 #     (docs/benchmarks.md, "The paper's algorithm by default"), with the library defaults for the SAC settings (TD
 #     discount 0.95, the paper's counterfactual actor loss and target actor, a quarter of the instances acting
 #     greedily in rollouts (greedy_rollouts
-#     0.25), learning rate 3e-4 -> 3e-5, batch 512 agent rows, buffer 1M, temperature auto_0.05 towards an annealed
+#     0.25), learning rate 3e-4 -> 3e-5, batch 256 agent rows, buffer 1M, temperature auto_0.05 towards an annealed
 #     target entropy) and the "compact" network preset ("paper" gives the authors' widths, slow on a CPU).
 #   * the curriculum's promotion rule: success >= 0.9 over the last 100 counted episodes of a task (DHC's values),
 #     + 1 agent / + 5 map cells per promotion (DHC's steps), at most 0.2 agents per map cell, 72 agent rows (so the
