@@ -26,11 +26,7 @@ for name in "${names[@]}"; do
     attn_batch512) run $name AttnPolicy '{"batch_size": 512}' '{}' & ;;
     attn_batch512_seed1) run $name AttnPolicy '{"batch_size": 512}' '{}' 1 & ;;
     attn_actor_lr3) run $name AttnPolicy '{"actor_lr_scale": 3}' '{}' & ;;
-    attn_actor_lr3_seed1) run $name AttnPolicy '{"actor_lr_scale": 3}' '{}' 1 & ;;
-    comm_actor_lr3) run $name AttnCommPolicy '{"actor_lr_scale": 3}' '{}' & ;;
     attn_tau02) run $name AttnPolicy '{"tau": 0.02}' '{}' & ;;
-    attn_tau02_seed1) run $name AttnPolicy '{"tau": 0.02}' '{}' 1 & ;;
-    comm_tau02) run $name AttnCommPolicy '{"tau": 0.02}' '{}' & ;;
     comm_batch512) run $name AttnCommPolicy '{"batch_size": 512}' '{}' & ;;
   esac
 done
