@@ -71,7 +71,7 @@ def plot(csv_path: Path, png_path: Path) -> None:
     hours = [float(r["wall_s"]) / 3600 for r in rows]
     figure, stage_axis = plt.subplots(figsize=(7, 3.5))
     stage_axis.step(hours, [int(r["stage"]) for r in rows], where="post", color="tab:blue")
-    stage_axis.set_xlabel("wall-clock hours (2-core Xeon)")
+    stage_axis.set_xlabel("wall-clock hours (2 CPU cores)")
     stage_axis.set_ylabel("curriculum stage", color="tab:blue")
     success_axis = stage_axis.twinx()
     success_axis.plot(hours, [float(r["train_success"] or "nan") for r in rows], color="tab:orange", marker=".")
