@@ -27,6 +27,7 @@ for name in "${names[@]}"; do
     attn_batch512_seed1) run $name AttnPolicy '{"batch_size": 512}' '{}' 1 & ;;
     attn_actor_lr3) run $name AttnPolicy '{"actor_lr_scale": 3}' '{}' & ;;
     attn_tau02) run $name AttnPolicy '{"tau": 0.02}' '{}' & ;;
+    attn_defaults_seed2) run $name AttnPolicy '{}' '{}' 2 & ;;
     attn_batch512_freq2) run $name AttnPolicy '{"batch_size": 512, "train_freq": 2}' '{}' & ;;
     comm_batch512_freq2) run $name AttnCommPolicy '{"batch_size": 512, "train_freq": 2}' '{}' & ;;
     comm_batch512) run $name AttnCommPolicy '{"batch_size": 512}' '{}' & ;;
