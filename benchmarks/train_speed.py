@@ -1,6 +1,7 @@
 """Training speed of ``SACHA.learn()`` at library defaults, and the cost of the network presets.
 
     python benchmarks/train_speed.py [--steps 20000] [--policy AttnPolicy] [--kwargs '{"batch_size": 512}'] [--no-presets]
+        [--threads 2]
 
 Prints agent-steps/s and gradient steps/s of ``learn()`` on the reference task of benchmarks/learning.py (8 instances x 4
 agents, 8 x 8 maps, density 0.15), the share of wall time spent in the environment and the replay buffer, and
@@ -96,8 +97,11 @@ def main() -> None:
     parser.add_argument("--share", action="store_true", help="critic shares the actor's encoder (detached)")
     parser.add_argument("--kwargs", type=json.loads, default={}, help="SACHA keyword arguments (JSON)")
     parser.add_argument("--no-presets", action="store_true", help="time learn() only")
+    parser.add_argument("--threads", type=int, default=2, help="torch threads (default: 2, the machine's cores)")
     args = parser.parse_args()
-    th.set_num_threads(2)
+    if args.threads < 1:
+        parser.error(f"--threads must be >= 1, got {args.threads}")
+    th.set_num_threads(args.threads)
     np.random.seed(0)
     learn_speed(args.policy, args.steps, args.share, args.kwargs)
     if args.no_presets:
