@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 import torch as th
+from sittings import set_threads
 
 from sb3_sacha import SACHA, AgentVecEnv
 from sb3_sacha.common.buffers import MultiAgentReplayBuffer
@@ -47,7 +48,9 @@ def timed(owner: Any, name: str, totals: dict[str, float]) -> None:
 
 def learn_speed(policy: str, steps: int, share: bool = False, kwargs: dict[str, Any] | None = None) -> None:
     venv = reference_venv()
-    model = SACHA(policy, venv, seed=0, policy_kwargs={"share_features_extractor": share}, **(kwargs or {}))
+    kwargs = dict(kwargs or {})
+    policy_kwargs = {"share_features_extractor": share, **kwargs.pop("policy_kwargs", {})}
+    model = SACHA(policy, venv, seed=0, policy_kwargs=policy_kwargs, **kwargs)
     totals: dict[str, float] = defaultdict(float)
     timed(venv, "step_wait", totals)
     timed(model.replay_buffer, "add", totals)
@@ -97,11 +100,11 @@ def main() -> None:
     parser.add_argument("--share", action="store_true", help="critic shares the actor's encoder (detached)")
     parser.add_argument("--kwargs", type=json.loads, default={}, help="SACHA keyword arguments (JSON)")
     parser.add_argument("--no-presets", action="store_true", help="time learn() only")
-    parser.add_argument("--threads", type=int, default=2, help="torch threads (default: 2, the machine's cores)")
+    parser.add_argument("--threads", type=int, default=2, help="torch and numba threads (default: 2, the machine's cores)")
     args = parser.parse_args()
     if args.threads < 1:
         parser.error(f"--threads must be >= 1, got {args.threads}")
-    th.set_num_threads(args.threads)
+    set_threads(args.threads)
     np.random.seed(0)
     learn_speed(args.policy, args.steps, args.share, args.kwargs)
     if args.no_presets:
