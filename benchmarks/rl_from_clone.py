@@ -21,8 +21,10 @@ every later sitting, which refuses a different value.
 A resumed sitting may change three settings of the run, recorded in the model and the log: ``--target-entropy``
 (a constant the temperature aims at from now on), ``--ent-coef-now`` (the temperature itself, which the learned
 update moves slowly: about ``--learning-rate`` in log alpha per gradient step) and ``--anchor-now`` (a constant
-anchor weight from now on, e.g. a floor under the line that has run its course). Copy the checkpoint to a new
-``--out`` folder first to keep the run that led to it.
+anchor weight from now on, e.g. a floor under the line that has run its course). Each sitting also names its
+training pool, ``--pool`` (``warm_start.POOLS``: ``crowd``, the warm start's, by default; ``warehouse``, four of its
+eight instances the warehouse with 64 agents). Copy the checkpoint to a new ``--out`` folder first to keep the run
+that led to it.
 
 Every ``--checkpoint-minutes`` the model (policy, target networks, anchor, optimisers, temperature,
 ``num_timesteps``) goes to ``OUT/checkpoint.zip`` and one line to ``OUT/progress.csv``: wall clock, agent-steps,
@@ -43,7 +45,7 @@ import torch as th
 from sittings import SittingCallback, append_row, open_sitting, save_checkpoint, sitting_parser
 from stable_baselines3.common.utils import LinearSchedule
 from torch.nn import functional as F
-from warm_start import TASK_POOL, make_env
+from warm_start import POOLS, make_env
 
 from sb3_sacha import SACHA
 from sb3_sacha.common.callbacks import finished_episodes
@@ -52,7 +54,11 @@ from sb3_sacha.sacha.sacha import ACTOR_LOSSES, make_target_entropy_schedule
 
 FIELDS = ("wall_s", "agent_steps", "n_updates", "random_success", "warehouse_success", "warehouse_avg_step",
           "episodes", "ent_coef", "entropy", "actor_loss", "critic_loss")
-WAREHOUSE = [index for index, task in enumerate(TASK_POOL) if task[1] is None]
+
+
+def warehouse_instances(pool: str) -> list[int]:
+    """The indices of the MovingAI-map (warehouse) instances of the pool named ``pool``."""
+    return [index for index, task in enumerate(POOLS[pool]) if task[1] is None]
 
 
 def clone_entropy(model: SACHA, steps: int) -> float:
@@ -146,16 +152,16 @@ def retune(model: SACHA, args: Any) -> None:
 class Progress(SittingCallback):
     """Checkpoint and one CSV line every ``interval_s`` seconds; per-group training success over the last episodes."""
 
-    def __init__(self, *args: Any, instance: np.ndarray) -> None:
+    def __init__(self, *args: Any, instance: np.ndarray, warehouse: list[int]) -> None:
         super().__init__(*args)
-        self.instance = instance
+        self.instance, self.warehouse = instance, warehouse
         self.success: dict[str, deque[float]] = {"random": deque(maxlen=60), "warehouse": deque(maxlen=20)}
         self.warehouse_steps: deque[float] = deque(maxlen=20)
         self.episodes = 0
 
     def _on_step(self) -> bool:
         for row, metrics in finished_episodes(self.locals.get("infos", ())):
-            group = "warehouse" if int(self.instance[row]) in WAREHOUSE else "random"
+            group = "warehouse" if int(self.instance[row]) in self.warehouse else "random"
             self.success[group].append(float(metrics["success"]))
             if group == "warehouse":
                 self.warehouse_steps.append(float(metrics["avg_step"]))
@@ -199,10 +205,13 @@ def main() -> None:
     parser.add_argument("--actor-loss", default=None, choices=ACTOR_LOSSES, help="first sitting (default counterfactual)")
     parser.add_argument("--critic-scope", default=None, choices=CRITIC_SCOPES, help="first sitting (default subgroup)")
     parser.add_argument("--hurl-lambda", type=float, default=None, help="Eq. 1's lambda (default 0.1; 1: no shaping)")
+    parser.add_argument("--pool", default="crowd", choices=sorted(POOLS),
+                        help="this sitting's training pool (warm_start.POOLS; a sitting may change it)")
     args = parser.parse_args()
     check_retune(args, parser)
     run_settings(args, parser)
-    checkpoint, venv, model = open_sitting(args, partial(make_env, hurl_lambda=args.hurl_lambda))
+    checkpoint, venv, model = open_sitting(args, partial(make_env, hurl_lambda=args.hurl_lambda, pool=args.pool))
+    print(f"pool {args.pool}: {len(POOLS[args.pool])} instances, {venv.num_envs} agent rows", flush=True)
     resuming = model is not None
     if model is not None:
         print(f"resuming {checkpoint} at {model.num_timesteps} agent-steps, {model._n_updates} gradient steps", flush=True)
@@ -213,7 +222,7 @@ def main() -> None:
         parser.error("--clone is needed for the first sitting")
     wall_offset = float(getattr(model, "wall_clock_s", 0.0))
     progress = Progress(args.out, args.checkpoint_minutes * 60, time.time() + args.hours * 3600, wall_offset,
-                        instance=venv.layout.row_instance)
+                        instance=venv.layout.row_instance, warehouse=warehouse_instances(args.pool))
     remaining = args.total - model.num_timesteps  # --total counts the whole run, so the schedules span all sittings
     if remaining <= 0:
         parser.error(f"the run has {model.num_timesteps} agent-steps, --total {args.total}: raise --total to go on")

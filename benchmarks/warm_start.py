@@ -33,18 +33,32 @@ TASK_POOL: list[tuple[str | int, float | None, int, int]] = [
     ("warehouse-10-20-10-2-1", None, 32, 512),
     ("warehouse-10-20-10-2-1", None, 64, 512),
 ]
+#: a pool weighted towards the warehouse crowd, where PIBT itself fails: four of its eight instances are the warehouse
+#: with 64 agents (256 of its 464 agent rows), with one of 32 agents and three random-map crowds kept against forgetting
+WAREHOUSE_POOL: list[tuple[str | int, float | None, int, int]] = [
+    (32, 0.10, 64, 256),
+    (32, 0.20, 48, 256),
+    (64, 0.15, 64, 256),
+    ("warehouse-10-20-10-2-1", None, 32, 512),
+    *[("warehouse-10-20-10-2-1", None, 64, 512)] * 4,
+]
+#: the training pools by name (``--pool`` of ``rl_from_clone.py``)
+POOLS = {"crowd": TASK_POOL, "warehouse": WAREHOUSE_POOL}
 FIELDS = ("wall_s", "agent_steps", "beta", "loss", "accuracy", "train_success", "episodes")
 
 
-def make_env(seed: int, hurl_lambda: float = 0.1) -> AgentVecEnv:
-    """The pool's AgentVecEnv, seeded; ``hurl_lambda`` is Eq. 1's lambda (1: no shaping)."""
+def make_env(seed: int, hurl_lambda: float = 0.1, pool: str = "crowd") -> AgentVecEnv:
+    """The AgentVecEnv of the pool named ``pool`` (:data:`POOLS`), seeded; ``hurl_lambda`` is Eq. 1's lambda (1: no
+    shaping)."""
 
     def builder(task: tuple[str | int, float | None, int, int]):
         source, density, agents, limit = task
         grid = RandomGridSampler(int(source), density) if density is not None else source
         return lambda: POMAPFEnv(grid, num_agents=agents, max_episode_steps=limit, hurl_lambda=hurl_lambda)
 
-    venv = AgentVecEnv([builder(task) for task in TASK_POOL])
+    if pool not in POOLS:
+        raise ValueError(f"pool {pool!r}: expected one of {sorted(POOLS)}")
+    venv = AgentVecEnv([builder(task) for task in POOLS[pool]])
     venv.seed(seed)
     return venv
 

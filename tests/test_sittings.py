@@ -109,3 +109,29 @@ def test_sampling_at_a_temperature_sharpens_or_flattens_the_samples_and_leaves_t
     share = {tau: float((tempered(tau).__func__(logits, False) == 0).float().mean()) for tau in (0.25, 1.0, 4.0)}
     assert share[0.25] > 0.95 and abs(share[1.0] - 0.6) < 0.05 and share[4.0] < 0.35
     assert bool((tempered(0.25).__func__(logits, True) == 0).all())
+
+
+def test_the_training_pools_are_named_and_a_warehouse_pool_weights_the_warehouse_crowd() -> None:
+    from rl_from_clone import warehouse_instances
+    from warm_start import POOLS, make_env
+
+    assert set(POOLS) == {"crowd", "warehouse"}
+    for name, pool in POOLS.items():
+        venv = make_env(0, pool=name)
+        assert venv.num_envs == sum(agents for _, _, agents, _ in pool)
+        assert [venv.envs[index].max_episode_steps for index in warehouse_instances(name)] == [512] * len(
+            warehouse_instances(name))
+    crowd, warehouse = (sum(POOLS[name][i][2] for i in warehouse_instances(name)) for name in ("crowd", "warehouse"))
+    assert warehouse / make_env(0, pool="warehouse").num_envs > 0.5 > crowd / make_env(0, pool="crowd").num_envs
+    with pytest.raises(ValueError, match="pool 'maze'"):
+        make_env(0, pool="maze")
+
+
+def test_a_sitting_may_resume_on_a_pool_of_another_size(tmp_path: Path) -> None:
+    model = small_model()
+    model.learn(30)
+    model.save(tmp_path / "m.zip")
+    bigger = AgentVecEnv([lambda: make_pomapf("POMAPF-v0", num_agents=3, map_size=6, density=0.1, max_episode_steps=8)] * 2)
+    resumed = SACHA.load(tmp_path / "m.zip", env=bigger)
+    resumed.learn(30, reset_num_timesteps=False)
+    assert resumed.n_envs == 6 and resumed.num_timesteps >= 60 and resumed._n_updates > model._n_updates
