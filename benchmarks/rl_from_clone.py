@@ -21,7 +21,10 @@ every later sitting, which refuses a different value.
 A resumed sitting may change three settings of the run, recorded in the model and the log: ``--target-entropy``
 (a constant the temperature aims at from now on), ``--ent-coef-now`` (the temperature itself, which the learned
 update moves slowly: about ``--learning-rate`` in log alpha per gradient step) and ``--anchor-now`` (a constant
-anchor weight from now on, e.g. a floor under the line that has run its course). Each sitting also names its
+anchor weight from now on, e.g. a floor under the line that has run its course), and two guards for a sitting
+that changes what the critic sees: ``--actor-delay-now N`` (critic-only gradient steps from now on) and
+``--refill ROWS`` (the policy's own rows collected into the empty replay buffer before the first gradient step;
+without it SB3 trains at once on the first few vector steps). Each sitting also names its
 training pool, ``--pool`` (``warm_start.POOLS``: ``crowd``, the warm start's, by default; ``warehouse``, four of its
 eight instances the warehouse with 64 agents). Copy the checkpoint to a new ``--out`` folder first to keep the run
 that led to it.
@@ -42,7 +45,8 @@ from typing import Any
 
 import numpy as np
 import torch as th
-from sittings import SittingCallback, append_row, open_sitting, save_checkpoint, sitting_parser
+from sittings import RefillFirst, SittingCallback, append_row, open_sitting, save_checkpoint, sitting_parser
+from stable_baselines3.common.callbacks import CallbackList
 from stable_baselines3.common.utils import LinearSchedule
 from torch.nn import functional as F
 from warm_start import POOLS, make_env
@@ -129,6 +133,10 @@ def check_retune(args: Any, parser: Any) -> None:
         parser.error(f"--ent-coef-now {args.ent_coef_now}: must be a positive finite number")
     if args.anchor_now is not None and not (np.isfinite(args.anchor_now) and args.anchor_now >= 0):
         parser.error(f"--anchor-now {args.anchor_now}: must be a finite number >= 0")
+    for flag in ("actor_delay_now", "refill"):
+        value = getattr(args, flag, None)
+        if value is not None and value < 0:
+            parser.error(f"--{flag.replace('_', '-')} {value}: must be an integer >= 0")
 
 
 def retune(model: SACHA, args: Any) -> None:
@@ -147,6 +155,9 @@ def retune(model: SACHA, args: Any) -> None:
     if args.anchor_now is not None:
         model.anchor_coef = args.anchor_now
         print(f"anchor weight from now on: {args.anchor_now}", flush=True)
+    if getattr(args, "actor_delay_now", None):
+        model.actor_delay = model._n_updates + args.actor_delay_now
+        print(f"critic only for the next {args.actor_delay_now} gradient steps (to {model.actor_delay})", flush=True)
 
 
 class Progress(SittingCallback):
@@ -197,6 +208,10 @@ def main() -> None:
                         help="first sitting: default the clone's measured entropy; resumed: the new constant target")
     parser.add_argument("--anchor-now", type=float, default=None, help="resumed: a constant anchor weight from now on")
     parser.add_argument("--ent-coef-now", type=float, default=None, help="resumed: set the learned temperature to this")
+    parser.add_argument("--actor-delay-now", type=int, default=None,
+                        help="resumed: critic-only gradient steps from now on (e.g. after a change of --pool)")
+    parser.add_argument("--refill", type=int, default=0,
+                        help="resumed: agent rows the policy collects into the empty replay buffer before any gradient step")
     parser.add_argument("--entropy-steps", type=int, default=40)
     parser.add_argument("--learning-rate", type=float, default=1e-4)
     parser.add_argument("--batch-size", type=int, default=360, help="agent rows per gradient step")
@@ -226,7 +241,8 @@ def main() -> None:
     remaining = args.total - model.num_timesteps  # --total counts the whole run, so the schedules span all sittings
     if remaining <= 0:
         parser.error(f"the run has {model.num_timesteps} agent-steps, --total {args.total}: raise --total to go on")
-    model.learn(remaining, callback=progress, log_interval=10**9, reset_num_timesteps=not resuming)
+    callback = CallbackList([RefillFirst(args.refill if resuming else 0), progress])
+    model.learn(remaining, callback=callback, log_interval=10**9, reset_num_timesteps=not resuming)
 
 
 if __name__ == "__main__":

@@ -51,6 +51,37 @@ class SittingCallback(BaseCallback):
         raise NotImplementedError
 
 
+class RefillFirst(BaseCallback):
+    """No gradient step until the replay buffer holds ``rows`` agent rows collected by the policy itself.
+
+    A resumed sitting starts with an empty buffer (it is not saved), and SB3 trains from its first vector step once
+    ``num_timesteps`` is past ``learning_starts``: the first gradient steps would sample a few hundred rows of the same
+    few steps. Random warm-up actions (``learning_starts``) would fill it with what the policy does not do; this
+    callback holds ``gradient_steps`` at 0 while the policy's own rollouts fill it, then restores it.
+
+    :param rows: agent rows to collect first (0: train at once, as SB3 does).
+    """
+
+    def __init__(self, rows: int) -> None:
+        super().__init__()
+        self.rows = int(rows)
+        self.gradient_steps: int | None = None
+
+    def _on_training_start(self) -> None:
+        if self.rows > 0:
+            self.gradient_steps, self.model.gradient_steps = self.model.gradient_steps, 0
+
+    def _on_step(self) -> bool:
+        if self.gradient_steps is not None and self.model.replay_buffer.size() * self.model.n_envs >= self.rows:
+            self.model.gradient_steps, self.gradient_steps = self.gradient_steps, None
+            print(f"replay buffer refilled with {self.model.replay_buffer.size() * self.model.n_envs} rows", flush=True)
+        return True
+
+    def _on_training_end(self) -> None:
+        if self.gradient_steps is not None:  # the sitting ended before the buffer was full
+            self.model.gradient_steps, self.gradient_steps = self.gradient_steps, None
+
+
 def set_threads(threads: int) -> None:
     """Use ``threads`` threads in torch and in the compiled (numba) environment kernels.
 

@@ -135,3 +135,29 @@ def test_a_sitting_may_resume_on_a_pool_of_another_size(tmp_path: Path) -> None:
     resumed = SACHA.load(tmp_path / "m.zip", env=bigger)
     resumed.learn(30, reset_num_timesteps=False)
     assert resumed.n_envs == 6 and resumed.num_timesteps >= 60 and resumed._n_updates > model._n_updates
+
+
+def test_a_resumed_sitting_refills_the_replay_buffer_with_its_own_rows_before_any_gradient_step(tmp_path: Path) -> None:
+    from sittings import RefillFirst
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Updates(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.seen: list[tuple[int, int]] = []
+
+        def _on_step(self) -> bool:
+            self.seen.append((self.model.replay_buffer.size() * self.model.n_envs, self.model._n_updates))
+            return True
+
+    model = small_model()
+    model.learn(40)
+    model.save(tmp_path / "m.zip")
+    resumed = SACHA.load(tmp_path / "m.zip", env=model.get_env())
+    before, updates = resumed._n_updates, Updates()
+    resumed.learn(60, callback=[RefillFirst(30), updates], reset_num_timesteps=False)
+    assert all(done == before for rows, done in updates.seen if rows < 30)  # no gradient step on fewer rows
+    assert resumed._n_updates > before and resumed.gradient_steps == model.gradient_steps
+    untouched = SACHA.load(tmp_path / "m.zip", env=model.get_env())
+    untouched.learn(4, callback=RefillFirst(0), reset_num_timesteps=False)
+    assert untouched._n_updates > before  # 0 rows: SB3's behaviour, a gradient step at once
