@@ -72,9 +72,12 @@ class RefillFirst(BaseCallback):
             self.gradient_steps, self.model.gradient_steps = self.model.gradient_steps, 0
 
     def _on_step(self) -> bool:
-        if self.gradient_steps is not None and self.model.replay_buffer.size() * self.model.n_envs >= self.rows:
+        if self.gradient_steps is None:
+            return True
+        rows = self.model.replay_buffer.size() * self.model.n_envs
+        if rows >= self.rows:
             self.model.gradient_steps, self.gradient_steps = self.gradient_steps, None
-            print(f"replay buffer refilled with {self.model.replay_buffer.size() * self.model.n_envs} rows", flush=True)
+            print(f"replay buffer refilled with {rows} rows", flush=True)
         return True
 
     def _on_training_end(self) -> None:

@@ -14,25 +14,14 @@ moving to the end are oscillating (a livelock), not blocked; ``--show`` prints t
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 import numpy as np
 
-from sb3_sacha.envs.maps import find_scen_files
+from sb3_sacha.envs.maps import MAPS_PATH_ENV, find_scen_files, resolve_data_file
 from sb3_sacha.evaluation.paper import paper_max_steps
 from sb3_sacha.evaluation.policies import resolve_policy
 from sb3_sacha.evaluation.rollouts import Episode, run_episode
 from sb3_sacha.evaluation.runner import EnvSettings, Setting, build_envs
-
-
-def map_path(name: str) -> Path:
-    """The shipped map file of ``name``."""
-    import sb3_sacha
-
-    path = Path(sb3_sacha.__file__).parent / "data" / "maps" / f"{name}.map"
-    if not path.exists():
-        raise SystemExit(f"stuck_agents: no shipped map {name!r} ({path})")
-    return path
 
 
 def neighbourhood(episode: Episode, agent: int, margin: int = 3) -> list[str]:
@@ -72,7 +61,7 @@ def describe(episode: Episode, window: int) -> tuple[int, int, list[tuple[int, i
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--policy", required=True, help="a shipped model's name, a model path or a baseline (pibt, ...)")
-    parser.add_argument("--map", required=True, help="a shipped map's name")
+    parser.add_argument("--map", required=True, help="a map's name (found as the benchmark finds it)")
     parser.add_argument("--agents", type=int, default=64)
     parser.add_argument("--scen-dir", default=None, help="scenario files (default: the shipped development files)")
     parser.add_argument("--files", type=int, default=25)
@@ -81,10 +70,14 @@ def main() -> None:
     parser.add_argument("--window", type=int, default=100, help="steps at the end in which moves are counted")
     parser.add_argument("--show", action="store_true", help="print the map around every agent left off its goal")
     args = parser.parse_args()
+    try:
+        map_file = resolve_data_file(args.map, ".map", MAPS_PATH_ENV)
+    except FileNotFoundError as error:
+        parser.error(str(error))
     files = find_scen_files(args.map, args.scen_dir)[: args.files]
     if not files:
         parser.error(f"no scenario files of {args.map} in {args.scen_dir or 'the shipped scenarios'}")
-    setting = Setting(args.map, map_path(args.map), args.agents, tuple(files), paper_max_steps(args.map))
+    setting = Setting(args.map, map_file, args.agents, tuple(files), paper_max_steps(args.map))
     source = resolve_policy(args.policy)  # checked once, before any episode
     failed = 0
     for path, env in zip(files, build_envs(setting, EnvSettings())):

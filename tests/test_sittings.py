@@ -116,13 +116,13 @@ def test_the_training_pools_are_named_and_a_warehouse_pool_weights_the_warehouse
     from warm_start import POOLS, make_env
 
     assert set(POOLS) == {"crowd", "warehouse"}
+    warehouse_share = {}
     for name, pool in POOLS.items():
-        venv = make_env(0, pool=name)
+        venv, warehouse = make_env(0, pool=name), warehouse_instances(name)
         assert venv.num_envs == sum(agents for _, _, agents, _ in pool)
-        assert [venv.envs[index].max_episode_steps for index in warehouse_instances(name)] == [512] * len(
-            warehouse_instances(name))
-    crowd, warehouse = (sum(POOLS[name][i][2] for i in warehouse_instances(name)) for name in ("crowd", "warehouse"))
-    assert warehouse / make_env(0, pool="warehouse").num_envs > 0.5 > crowd / make_env(0, pool="crowd").num_envs
+        assert [venv.envs[index].max_episode_steps for index in warehouse] == [512] * len(warehouse)
+        warehouse_share[name] = sum(pool[index][2] for index in warehouse) / venv.num_envs
+    assert warehouse_share["warehouse"] > 0.5 > warehouse_share["crowd"]
     with pytest.raises(ValueError, match="pool 'maze'"):
         make_env(0, pool="maze")
 
