@@ -2,6 +2,10 @@
 
     python benchmarks/warm_start.py --out benchmarks/runs/sacha_warm_start --hours 2.5 --schedule 6000000
     python benchmarks/warm_start.py --out benchmarks/runs/sacha_warm_start --hours 2.5   # resumes the checkpoint
+    python benchmarks/warm_start.py --out RUN --init sacha --expert pibt_swap --pool warehouse --beta 0.3 --hours 1
+
+The last form continues DAgger from a trained model (a zip or a shipped model's name) with another expert, here
+PIBT with LaCAM*'s swap operation; the expert's share is then the constant ``--beta``.
 
 The training task is a fixed pool of instances (random 32 x 32 and 64 x 64 maps of density 0.1-0.2 and the
 MovingAI warehouse map, 16-64 agents, random starts and goals at every episode; ``TASK_POOL``). Every
@@ -13,6 +17,8 @@ training success rate). Running the command again resumes from the checkpoint an
 from __future__ import annotations
 
 import time
+from functools import partial
+from pathlib import Path
 
 import numpy as np
 from sittings import SittingCallback, append_row, open_sitting, save_checkpoint, sitting_parser
@@ -20,7 +26,7 @@ from sittings import SittingCallback, append_row, open_sitting, save_checkpoint,
 from sb3_sacha import SACHA, AgentVecEnv
 from sb3_sacha.envs import POMAPFEnv
 from sb3_sacha.envs.samplers import RandomGridSampler
-from sb3_sacha.sacha.imitation import DAggerSettings
+from sb3_sacha.sacha.imitation import EXPERTS, DAggerSettings
 
 #: (map, density or None for a MovingAI map, agents, step limit) of every instance of the training pool
 TASK_POOL: list[tuple[str | int, float | None, int, int]] = [
@@ -83,10 +89,21 @@ class Progress(SittingCallback):
 def main() -> None:
     parser = sitting_parser(__doc__)
     parser.add_argument("--schedule", type=int, default=6_000_000, help="agent-steps over which beta anneals 1 -> 0.2")
+    parser.add_argument("--expert", default="pibt", choices=EXPERTS, help="the planner cloned (every sitting)")
+    parser.add_argument("--pool", default="crowd", choices=sorted(POOLS), help="the training pool (every sitting)")
+    parser.add_argument("--init", help="first sitting: continue from this model (a zip or a shipped model's name) "
+                                       "instead of a new actor; the expert's share is then the constant --beta")
+    parser.add_argument("--beta", type=float, default=None, help="a constant expert's share (needed with --init)")
+    parser.add_argument("--learning-rate", type=float, default=3e-4, help="Adam's rate of the actor")
     args = parser.parse_args()
-    checkpoint, venv, model = open_sitting(args, make_env)
+    if args.init and args.beta is None:
+        parser.error("--init needs --beta: the schedule of --schedule starts from a new actor")
+    checkpoint, venv, model = open_sitting(args, partial(make_env, pool=args.pool))
     if model is not None:
         print(f"resuming {checkpoint} at {model.pretrain_timesteps} agent-steps", flush=True)
+    elif args.init:
+        model = SACHA.load(resolve_model(args.init), env=venv)
+        print(f"continuing {args.init} at {model.pretrain_timesteps} agent-steps of DAgger", flush=True)
     else:
         # the shipped models' recipe: one memory per agent (the library's default is now per slot)
         own_slot = {"features_extractor_kwargs": {"slot_memory": "own_slot"}}
@@ -94,8 +111,20 @@ def main() -> None:
     wall_offset = float(getattr(model, "wall_clock_s", 0.0))
     deadline = time.time() + args.hours * 3600
     progress = Progress(args.out, args.checkpoint_minutes * 60, deadline, wall_offset)
-    model.pretrain(10**12, expert="pibt", settings=DAggerSettings(batch_size=720), callback=progress,
-                   schedule_timesteps=args.schedule, log_interval=10**9)
+    if args.beta is not None:
+        settings = DAggerSettings(batch_size=720, beta_start=args.beta, beta_end=args.beta, learning_rate=args.learning_rate)
+        schedule = None
+    else:
+        settings, schedule = DAggerSettings(batch_size=720, learning_rate=args.learning_rate), args.schedule
+    model.pretrain(10**12, expert=args.expert, settings=settings, callback=progress, schedule_timesteps=schedule,
+                   log_interval=10**9)
+
+
+def resolve_model(name: str) -> str:
+    """The path of a model zip, or of the shipped model named ``name``."""
+    from sb3_sacha.pretrained import pretrained_path
+
+    return name if Path(name).exists() else str(pretrained_path(name))
 
 
 if __name__ == "__main__":

@@ -58,6 +58,7 @@ def test_settings_are_validated() -> None:
         make_expert("astar", venv(), 0)
     with pytest.raises(TypeError, match="predict"):
         make_expert(object(), venv(), 0)
+    assert make_expert("pibt_swap", venv(), 0).swap and not make_expert("pibt", venv(), 0).swap
     with pytest.raises(ValueError, match="total_timesteps"):
         model().pretrain(0)
 

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sb3_sacha.baselines import BASELINES, GreedyPolicy, PIBTPolicy, make_baseline, pibt_actions
+from sb3_sacha.baselines import BASELINES, GreedyPolicy, PIBTPolicy, PIBTSwapPolicy, make_baseline, pibt_actions
 from sb3_sacha.baselines import pibt as pibt_module
 from sb3_sacha.baselines.binding import instance_views
 from sb3_sacha.baselines.pibt import PIBTPriorities, initial_priorities, update_priorities
@@ -56,8 +56,8 @@ def random_case(seed: int, rows: int, cols: int, density: float, fill: float):
 
 @settings(max_examples=80, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), rows=st.integers(1, 7), cols=st.integers(1, 7), density=st.floats(0.0, 0.5),
-       fill=st.floats(0.2, 1.0), use_preferences=st.booleans(), random_ties=st.booleans())
-def test_pibt_never_collides_on_crowded_instances(seed, rows, cols, density, fill, use_preferences, random_ties):
+       fill=st.floats(0.2, 1.0), use_preferences=st.booleans(), random_ties=st.booleans(), swap=st.booleans())
+def test_pibt_never_collides_on_crowded_instances(seed, rows, cols, density, fill, use_preferences, random_ties, swap):
     case = random_case(seed, rows, cols, density, fill)
     if case is None:
         return
@@ -65,22 +65,23 @@ def test_pibt_never_collides_on_crowded_instances(seed, rows, cols, density, fil
     n = len(positions)
     priorities = rng.random(n) * 3
     preferences = rng.random((n, 5)) if use_preferences else None
-    actions = pibt_actions(grid, distances, positions, priorities, preferences, rng=rng if random_ties else None)
+    actions = pibt_actions(grid, distances, positions, priorities, preferences, rng=rng if random_ties else None, swap=swap)
     check_joint_step(grid, positions, actions)
     env_accepts(grid, positions, goals, actions)
 
 
 @pytest.mark.skipif(pibt_module._plan_kernel is None, reason="numba backend switched off")
+@pytest.mark.parametrize("swap", [False, True])
 @pytest.mark.parametrize("seed", range(20))
-def test_compiled_kernel_matches_python_reference(seed, monkeypatch):
+def test_compiled_kernel_matches_python_reference(seed, swap, monkeypatch):
     rng = np.random.default_rng(seed)
     case = random_case(seed, int(rng.integers(2, 9)), int(rng.integers(2, 9)), float(rng.uniform(0, 0.4)), 0.6)
     assert case is not None
     _, grid, positions, _, distances = case
     priorities = rng.random(len(positions))
-    compiled = pibt_actions(grid, distances, positions, priorities)
+    compiled = pibt_actions(grid, distances, positions, priorities, swap=swap)
     monkeypatch.setattr(pibt_module, "USE_KERNEL", False)
-    np.testing.assert_array_equal(pibt_actions(grid, distances, positions, priorities), compiled)
+    np.testing.assert_array_equal(pibt_actions(grid, distances, positions, priorities, swap=swap), compiled)
 
 
 def test_single_agent_follows_its_shortest_path():
@@ -250,6 +251,43 @@ def test_corridor_greedy_deadlocks_pibt_succeeds(seed):
         assert metrics["success"] and metrics["step_collisions"] == 0 and metrics["steps"] <= 20
 
 
+# a corridor one cell wide from a dead end (column 0) to a junction (column 6)
+DEAD_END = np.array([[1, 1, 1, 1, 1, 1, 0, 1],
+                     [0, 0, 0, 0, 0, 0, 0, 0],
+                     [1, 1, 1, 1, 1, 1, 0, 1]], dtype=bool)
+
+
+def dead_end_env(max_steps: int = 40) -> POMAPFEnv:
+    # the agents start at the two ends and must pass each other
+    starts, goals = np.array([[1, 0], [1, 7]]), np.array([[1, 7], [1, 0]])
+    return POMAPFEnv(DEAD_END, starts, goals, max_episode_steps=max_steps)
+
+
+def test_swap_lets_two_agents_pass_in_a_dead_end_corridor_where_plain_pibt_deadlocks():
+    plain, swapped = [], []
+    for seed in range(12):
+        for policy, record in ((PIBTPolicy, plain), (PIBTSwapPolicy, swapped)):
+            env = dead_end_env()
+            metrics = run_episode(env, policy(env, seed=seed))
+            assert metrics["step_collisions"] == 0 and metrics["collisions"] == 0
+            record.append(metrics["success"])
+    assert all(swapped), swapped
+    assert not all(plain), "the layout must be one plain PIBT fails on (the agent pushed into the dead end)"
+
+
+def test_swap_partner_is_the_agent_ahead_in_the_corridor_only_when_passing_needs_a_swap():
+    grid, goals = DEAD_END, np.array([[1, 7], [1, 0]])
+    distances = shortest_path_distances(grid, goals)
+    # agent 1 (higher priority) would push agent 0 into the dead end: it backs out instead, pulling agent 0
+    positions = np.array([[1, 2], [1, 3]])
+    actions = pibt_actions(grid, distances, positions, np.array([0.0, 1.0]), swap=True)
+    np.testing.assert_array_equal(actions, [RIGHT, RIGHT])
+    np.testing.assert_array_equal(pibt_actions(grid, distances, positions, np.array([0.0, 1.0])), [LEFT, LEFT])
+    # agent 0 first: it pushes agent 1 out towards the junction, which leaves room to pass: no swap needed
+    np.testing.assert_array_equal(pibt_actions(grid, distances, positions, np.array([1.0, 0.0]), swap=True),
+                                  pibt_actions(grid, distances, positions, np.array([1.0, 0.0])))
+
+
 # ---------------------------------------------------------------------------------------------------- policy class
 def test_pibt_policy_on_agent_vec_env_never_collides():
     sizes = (3, 9, 6)
@@ -289,9 +327,10 @@ def test_pibt_policy_unwraps_and_rejects():
 
 
 def test_registry():
-    assert BASELINES == {"greedy": GreedyPolicy, "pibt": PIBTPolicy}
+    assert BASELINES == {"greedy": GreedyPolicy, "pibt": PIBTPolicy, "pibt_swap": PIBTSwapPolicy}
     env = make_random_pomapf(2, 5, 0.0, seed=0)
     assert isinstance(make_baseline("pibt", env, seed=3), PIBTPolicy)
     assert isinstance(make_baseline("greedy", env), GreedyPolicy)
-    with pytest.raises(ValueError, match="unknown baseline 'x'; choose from greedy, pibt"):
+    assert make_baseline("pibt_swap", env).swap and not make_baseline("pibt", env).swap
+    with pytest.raises(ValueError, match="unknown baseline 'x'; choose from greedy, pibt, pibt_swap"):
         make_baseline("x", env)

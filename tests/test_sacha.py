@@ -472,6 +472,29 @@ def test_actor_lr_scale_sets_the_actors_rate_only_and_is_saved(tmp_path) -> None
             small_model(actor_lr_scale=bad)
 
 
+def test_actor_samples_draws_that_many_actions_per_row_and_is_saved(tmp_path, monkeypatch) -> None:
+    from sb3_sacha.sacha import losses
+
+    shapes = []
+    original = losses.counterfactual_actor_loss
+
+    def recording(q_values, log_probs, actions, alpha, weights):
+        shapes.append((tuple(actions.shape), q_values.shape[0]))
+        return original(q_values, log_probs, actions, alpha, weights)
+
+    monkeypatch.setattr(losses, "counterfactual_actor_loss", recording)
+    sacha = small_model(actor_samples=6).learn(90)
+    assert shapes and all(shape == (6, rows) for shape, rows in shapes)
+    shapes.clear()
+    small_model().learn(90)
+    assert shapes and all(shape == (rows,) for shape, rows in shapes)
+    sacha.save(tmp_path / "draws.zip")
+    assert SACHA.load(tmp_path / "draws.zip").actor_samples == 6
+    for bad in (0, -2, 1.5, "3"):
+        with pytest.raises(ValueError, match="actor_samples"):
+            small_model(actor_samples=bad)
+
+
 def test_anchor_kl_is_the_kl_from_the_anchor_and_keeps_the_actor_near_it(tmp_path) -> None:
     from sb3_sacha.sacha import losses
 

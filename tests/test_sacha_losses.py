@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from functools import partial
+
 import torch as th
 from torch import nn
 from torch.nn import functional as F
@@ -62,6 +64,33 @@ def test_counterfactual_and_expected_actor_losses_have_the_same_expected_gradien
         g = grad_of(lambda lg, acts=actions: losses.counterfactual_actor_loss(q, F.log_softmax(lg, -1), acts, alpha, weights))
         score += probs[:, a : a + 1] * g
     th.testing.assert_close(score, expected, rtol=1e-5, atol=1e-6)
+
+
+def logits_grad(logits0: th.Tensor, loss_fn) -> th.Tensor:
+    logits = logits0.clone().requires_grad_(True)
+    loss_fn(logits).backward()
+    return logits.grad
+
+
+def test_several_draws_per_row_average_the_single_draw_estimates() -> None:
+    logits0, q = random_case(seed=3)
+    grad_of = partial(logits_grad, logits0)
+    alpha, weights = 0.3, th.rand(7) + 0.5
+    draws = th.randint(0, 5, (4, 7))
+    several = grad_of(lambda lg: losses.counterfactual_actor_loss(q, F.log_softmax(lg, -1), draws, alpha, weights))
+    singles = [grad_of(lambda lg, acts=acts: losses.counterfactual_actor_loss(q, F.log_softmax(lg, -1), acts, alpha, weights))
+               for acts in draws]
+    th.testing.assert_close(several, th.stack(singles).mean(dim=0), rtol=1e-5, atol=1e-7)
+
+
+def test_many_draws_per_row_approach_the_expected_gradient() -> None:
+    logits0, q = random_case(seed=4)
+    grad_of = partial(logits_grad, logits0)
+    alpha, weights = 0.2, th.ones(7)
+    expected = grad_of(lambda lg: losses.expected_actor_loss(q, F.log_softmax(lg, -1), alpha, weights))
+    draws = th.distributions.Categorical(logits=logits0).sample(th.Size((20_000,)))
+    estimate = grad_of(lambda lg: losses.counterfactual_actor_loss(q, F.log_softmax(lg, -1), draws, alpha, weights))
+    th.testing.assert_close(estimate, expected, rtol=0.0, atol=0.02 * float(expected.abs().max()))
 
 
 def test_the_baseline_does_not_bias_the_policy_gradient() -> None:

@@ -5,11 +5,12 @@ from __future__ import annotations
 from typing import Any
 
 from sb3_sacha.baselines.greedy import GreedyPolicy, greedy_actions
-from sb3_sacha.baselines.pibt import PIBTPolicy, pibt_actions
+from sb3_sacha.baselines.pibt import PIBTPolicy, PIBTSwapPolicy, pibt_actions
 from sb3_sacha.baselines.shield import ShieldedPolicy, shield_actions
 
 #: The scripted baselines by name.
-BASELINES: dict[str, type[GreedyPolicy] | type[PIBTPolicy]] = {"greedy": GreedyPolicy, "pibt": PIBTPolicy}
+BASELINES: dict[str, type[GreedyPolicy] | type[PIBTPolicy]] = {"greedy": GreedyPolicy, "pibt": PIBTPolicy,
+                                                                "pibt_swap": PIBTSwapPolicy}
 
 
 def make_baseline(name: str, env: Any, seed: int | None = None) -> GreedyPolicy | PIBTPolicy:
@@ -23,6 +24,7 @@ __all__ = [
     "BASELINES",
     "GreedyPolicy",
     "PIBTPolicy",
+    "PIBTSwapPolicy",
     "ShieldedPolicy",
     "greedy_actions",
     "make_baseline",

@@ -27,25 +27,108 @@ from sb3_sacha.baselines.binding import BoundPolicy, InstanceView, ScriptedPolic
 from sb3_sacha.envs.config import ACTION_DELTAS, N_ACTIONS
 from sb3_sacha.envs.kernels import HAVE_NUMBA, numba
 
-__all__ = ["PIBTPolicy", "PIBTPriorities", "PrioritisedPolicy", "initial_priorities", "pibt_actions", "step_rng",
-           "update_priorities", "usable_actions"]
+__all__ = ["PIBTPolicy", "PIBTPriorities", "PIBTSwapPolicy", "PrioritisedPolicy", "cell_neighbours", "initial_priorities",
+           "pibt_actions", "step_rng", "update_priorities", "usable_actions"]
 
 _DELTAS = np.array(ACTION_DELTAS, dtype=np.int64)  # (5, 2) in action order, STAY last
 
 
-def _plan(order: np.ndarray, candidates: np.ndarray, now: np.ndarray, occupant: np.ndarray,
-          reserved: np.ndarray, target: np.ndarray) -> None:  # pragma: no cover - compiled
+def _pass_ahead(pusher: int, puller: int, vp: int, vq: int, neighbours: np.ndarray, degree: np.ndarray,
+                occupant: np.ndarray, goal: np.ndarray, dist: np.ndarray) -> bool:  # pragma: no cover - compiled
+    """Whether ``pusher`` (at ``vp``) cannot pass ``puller`` (at ``vq``) by pushing it ahead (swap is required).
+
+    The pusher pushes the puller along its shortest path while the puller's cell has one way out other than the
+    pusher's cell (cells that hold an agent resting on its goal in a dead end do not count). A cell with two ways
+    out lets them pass. If the corridor ends first, a swap is required when the puller wants the pusher's side
+    and the pusher's goal lies ahead.
+    """
+    for _ in range(len(degree)):
+        if not dist[pusher, vq] < dist[pusher, vp]:
+            break
+        ways, ahead = _ways_out(vq, vp, neighbours, degree, occupant, goal)
+        if ways >= 2:
+            return False
+        if ways <= 0:
+            break
+        vp, vq = vq, ahead
+    return dist[puller, vp] < dist[puller, vq] and (dist[pusher, vp] == 0 or dist[pusher, vq] < dist[pusher, vp])
+
+
+def _room_to_pass(vp: int, vq: int, neighbours: np.ndarray, degree: np.ndarray, occupant: np.ndarray,
+                  goal: np.ndarray) -> bool:  # pragma: no cover - compiled
+    """Whether pulling from ``vq`` away from ``vp`` along the corridor reaches a cell with two ways out."""
+    origin = vp
+    for _ in range(len(degree)):
+        if vq == origin:
+            return False
+        ways, ahead = _ways_out(vq, vp, neighbours, degree, occupant, goal)
+        if ways >= 2:
+            return True
+        if ways <= 0:
+            return False
+        vp, vq = vq, ahead
+    return False
+
+
+def _ways_out(cell: int, came_from: int, neighbours: np.ndarray, degree: np.ndarray, occupant: np.ndarray,
+              goal: np.ndarray) -> tuple[int, int]:  # pragma: no cover - compiled
+    """(number of neighbours of ``cell`` one can move on to, the last of them): not ``came_from`` and not a dead
+    end that holds an agent on its own goal."""
+    ways, last = 0, -1
+    for k in range(neighbours.shape[1]):
+        u = neighbours[cell, k]
+        if u < 0 or u == came_from:
+            continue
+        a = occupant[u]
+        if degree[u] == 1 and a >= 0 and goal[a] == u:
+            continue
+        ways += 1
+        last = u
+    return ways, last
+
+
+def _swap_partner(i: int, first: int, now: np.ndarray, occupant: np.ndarray, target: np.ndarray, neighbours: np.ndarray,
+                  degree: np.ndarray, goal: np.ndarray, dist: np.ndarray) -> int:  # pragma: no cover - compiled
+    """The agent ``i`` must swap with before it can take its best cell ``first`` (-1 if none; LaCAM*'s swap)."""
+    j = occupant[first]
+    if j >= 0 and j != i and target[j] < 0 and _pass_ahead(i, j, now[i], now[j], neighbours, degree, occupant, goal, dist) \
+            and _room_to_pass(now[j], now[i], neighbours, degree, occupant, goal):
+        return j
+    if first != now[i]:  # clearing the way for a neighbour that must come through i's cell
+        for k in range(neighbours.shape[1]):
+            u = neighbours[now[i], k]
+            if u < 0:
+                continue
+            a = occupant[u]
+            if a < 0 or now[a] == first:
+                continue
+            if _pass_ahead(a, i, now[i], first, neighbours, degree, occupant, goal, dist) \
+                    and _room_to_pass(first, now[i], neighbours, degree, occupant, goal):
+                return a
+    return -1
+
+
+def _plan(order: np.ndarray, candidates: np.ndarray, now: np.ndarray, occupant: np.ndarray, reserved: np.ndarray,
+          target: np.ndarray, swap: bool, neighbours: np.ndarray, degree: np.ndarray, goal: np.ndarray,
+          dist: np.ndarray) -> None:  # pragma: no cover - compiled
     """PIBT for one step on flat cell ids; fills ``target`` (n,), which must be all -1 on entry.
 
-    ``candidates`` (n, 5) holds each agent's candidate cells best first, with -1 for unusable ones. ``now`` (n,)
-    is each agent's cell, ``occupant`` (cells,) the agent in each cell (-1 if none), and ``reserved`` (cells,)
+    ``candidates`` (n, 5) holds each agent's candidate cells best first, with -1 for unusable ones (last). ``now``
+    (n,) is each agent's cell, ``occupant`` (cells,) the agent in each cell (-1 if none), and ``reserved`` (cells,)
     a scratch array, all -1 on entry, that receives the agent reserving each cell for the next step.
     ``order`` lists the agents by decreasing priority. The recursion of PIBT runs on an explicit stack:
     ``stack[d]`` is the agent at depth ``d`` and ``tried[d]`` how many of its candidates it has tried.
+
+    With ``swap`` (LaCAM*'s swap operation), an agent that must swap with a neighbour in a corridor reverses its
+    candidates and, when it gets the first of them, pulls that neighbour into its cell. ``neighbours`` (cells, 4)
+    lists each cell's free neighbours (-1 padded), ``degree`` (cells,) counts them, ``goal`` (n,) is each
+    agent's goal cell and ``dist`` (n, cells) each agent's distance to its goal; they are read only with ``swap``.
+    The candidates of a reversing agent are reordered in place.
     """
     n, width = candidates.shape
     stack = np.empty(n, dtype=np.int64)
     tried = np.empty(n, dtype=np.int64)
+    partner = np.full(n, -1, dtype=np.int64)
     for root in order:
         if target[root] >= 0:
             continue
@@ -55,6 +138,13 @@ def _plan(order: np.ndarray, candidates: np.ndarray, now: np.ndarray, occupant: 
         while depth >= 0:
             i = stack[depth]
             k = tried[depth]
+            if swap and k == 0:
+                partner[i] = _swap_partner(i, candidates[i, 0], now, occupant, target, neighbours, degree, goal, dist)
+                if partner[i] >= 0:
+                    usable = 0
+                    while usable < width and candidates[i, usable] >= 0:
+                        usable += 1
+                    candidates[i, :usable] = candidates[i, :usable][::-1].copy()
             status = 0  # 0: no candidate left, 1: planned, 2: pushes an unplanned agent
             child = -1
             while k < width:
@@ -75,7 +165,15 @@ def _plan(order: np.ndarray, candidates: np.ndarray, now: np.ndarray, occupant: 
                 break
             tried[depth] = k
             if status == 1:
-                break  # success goes back up the whole chain: every caller keeps its move
+                # success goes back up the whole chain: every caller keeps its move, and one that took its first
+                # (reversed) candidate pulls its swap partner into the cell it leaves
+                for d in range(depth, -1, -1):
+                    a = stack[d]
+                    s = partner[a] if swap and tried[d] == 1 else -1
+                    if s >= 0 and target[s] < 0 and reserved[now[a]] < 0:
+                        reserved[now[a]] = s
+                        target[s] = now[a]
+                break
             if status == 2:
                 depth += 1
                 stack[depth] = child
@@ -85,6 +183,13 @@ def _plan(order: np.ndarray, candidates: np.ndarray, now: np.ndarray, occupant: 
             target[i] = now[i]
             depth -= 1
 
+
+if HAVE_NUMBA:
+    _jit = numba.njit(cache=True, nogil=True)
+    _ways_out = _jit(_ways_out)
+    _pass_ahead = _jit(_pass_ahead)
+    _room_to_pass = _jit(_room_to_pass)
+    _swap_partner = _jit(_swap_partner)
 
 _plan_kernel = numba.njit(cache=True, nogil=True)(_plan) if HAVE_NUMBA else None
 #: Whether :func:`pibt_actions` runs the compiled kernel (when numba is installed and not switched off).
@@ -120,6 +225,18 @@ def _target_cells(grid: np.ndarray, positions: np.ndarray) -> tuple[np.ndarray, 
     return r, c, inside & ~grid[r, c]
 
 
+def cell_neighbours(grid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(cells, 4) flat ids of each cell's free 4-neighbours (-1 padded, -1 everywhere for an obstacle) and (cells,)
+    their number."""
+    rows, cols = grid.shape
+    r, c = np.divmod(np.arange(grid.size, dtype=np.int64), cols)
+    cells = np.stack([r, c], axis=1)
+    nr, nc, usable = _target_cells(grid, cells)
+    usable = usable[:, :4] & ~grid.ravel()[:, None]  # the four moves; STAY is last
+    neighbours = np.where(usable, nr[:, :4] * cols + nc[:, :4], -1)
+    return np.ascontiguousarray(neighbours), usable.sum(axis=1).astype(np.int64)
+
+
 def usable_actions(grid: np.ndarray, positions: np.ndarray) -> np.ndarray:
     """(n, 5) bool: whether each action's target cell is on the map and free of obstacles (stay always is)."""
     grid = np.asarray(grid, dtype=bool)
@@ -150,6 +267,7 @@ def pibt_actions(
     priorities: np.ndarray,
     preferences: np.ndarray | None = None,
     rng: np.random.Generator | None = None,
+    swap: bool = False,
 ) -> np.ndarray:
     """(n,) int64 collision-free PIBT actions of the agents of one instance (see the module docstring).
 
@@ -161,6 +279,9 @@ def pibt_actions(
         Without them the candidates are ordered by distance to goal. With them, equal scores are ordered by
         distance to goal. Off-map and obstacle cells are never candidates, whatever their score.
     :param rng: random tie breaking between equally good candidates; None breaks ties by action order.
+    :param swap: add the swap operation of LaCAM* (Okumura, IJCAI 2023), beyond plain PIBT: two agents that must
+        pass each other in a corridor back out together to the nearest cell with room to pass (see
+        :class:`PIBTPolicy`).
     """
     grid = np.asarray(grid, dtype=bool)
     if grid.ndim != 2:
@@ -188,7 +309,14 @@ def pibt_actions(
     target = np.full(n, -1, dtype=np.int64)
     order = np.argsort(-priorities, kind="stable")
     plan = _plan_kernel if _plan_kernel is not None and USE_KERNEL else _plan
-    plan(order, np.ascontiguousarray(candidates), now, occupant, reserved, target)
+    if swap:
+        neighbours, degree = cell_neighbours(grid)
+        dist = np.ascontiguousarray(distances.reshape(n, -1))
+        goal = dist.argmin(axis=1).astype(np.int64)
+    else:
+        neighbours, degree = np.empty((0, 4), dtype=np.int64), np.empty(0, dtype=np.int64)
+        dist, goal = np.empty((0, 0), dtype=distances.dtype), np.empty(0, dtype=np.int64)
+    plan(order, np.ascontiguousarray(candidates), now, occupant, reserved, target, bool(swap), neighbours, degree, goal, dist)
     return (by_action == target[:, None]).argmax(axis=1).astype(np.int64)
 
 
@@ -294,7 +422,27 @@ class PIBTPolicy(ScriptedPolicy, PrioritisedPolicy):
     :param seed: seed of the tie breaks; None draws one.
     """
 
+    #: whether the planner adds LaCAM*'s swap operation (:class:`PIBTSwapPolicy`)
+    swap: bool = False
+
     def instance_actions(self, view: InstanceView, deterministic: bool, episode_start: np.ndarray | None) -> np.ndarray:
         """PIBT's actions of one instance."""
         priorities, rng = self.planning_inputs(view, deterministic, episode_start)
-        return pibt_actions(view.grid, view.distances, view.positions, priorities, rng=rng)
+        return pibt_actions(view.grid, view.distances, view.positions, priorities, rng=rng, swap=self.swap)
+
+
+class PIBTSwapPolicy(PIBTPolicy):
+    """PIBT with the swap operation of LaCAM* (Okumura, "Improving LaCAM for scalable eventually optimal multi-agent
+    pathfinding", IJCAI 2023), beyond plain PIBT; otherwise as :class:`PIBTPolicy`.
+
+    Plain PIBT cannot let two agents pass each other in a corridor one cell wide: the one with the higher priority
+    pushes the other ahead, and when the corridor ends (or the pushed agent's goal lies behind) they livelock.
+    Before an agent plans, the swap operation simulates that push along the corridor. If the two can only pass by
+    swapping, and pulling the other agent backwards reaches a cell with two ways out, the agent reverses its
+    candidates (it steps away from its goal) and pulls the other agent into the cell it leaves. They thus back out
+    together until there is room to pass. A second check clears the way for a neighbour that must come through
+    the agent's cell in the same situation. Agents resting on their goals in dead ends are not counted as room.
+    Moves stay those of :meth:`~sb3_sacha.envs.engine.GridBatch.step`: following, never swapping cells.
+    """
+
+    swap = True

@@ -46,7 +46,7 @@ PROG = "sb3-sacha benchmark"
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(prog=PROG, description=__doc__.splitlines()[0],
                            formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--policy", help="a SACHA / SACHA(C) model zip, or a baseline name (greedy, pibt)")
+    parser.add_argument("--policy", help="a SACHA / SACHA(C) model zip, or a baseline name (greedy, pibt, pibt_swap)")
     parser.add_argument("--maps-dir", type=Path,
                         help=f"folder of the .map files (default: ${MAPS_PATH_ENV}, then cwd, then the shipped maps)")
     parser.add_argument("--scen-dir", type=Path, help=f"folder of the .scen files (default: ${SCEN_PATH_ENV}, then cwd, "

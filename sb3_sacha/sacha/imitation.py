@@ -27,7 +27,7 @@ if TYPE_CHECKING:
 __all__ = ["EXPERTS", "DAggerSettings", "Expert", "behaviour_clone", "make_expert"]
 
 #: the named experts ``SACHA.pretrain`` accepts
-EXPERTS = ("pibt", "greedy")
+EXPERTS = ("pibt", "pibt_swap", "greedy")
 LEARNER_ACTIONS = ("sample", "argmax")
 #: the ``pretrain/`` logger keys average the last LOG_WINDOW values
 LOG_WINDOW = 200
@@ -51,10 +51,10 @@ def make_expert(expert: str | Expert, env: Any, seed: int | None) -> Expert:
         if not callable(getattr(expert, "predict", None)):
             raise TypeError(f"expert must be one of {EXPERTS} or have a predict method, got {type(expert).__name__}")
         return expert
-    if expert == "pibt":
-        from sb3_sacha.baselines.pibt import PIBTPolicy
+    if expert in ("pibt", "pibt_swap"):
+        from sb3_sacha.baselines.pibt import PIBTPolicy, PIBTSwapPolicy
 
-        return PIBTPolicy(env, seed=seed)
+        return (PIBTSwapPolicy if expert == "pibt_swap" else PIBTPolicy)(env, seed=seed)
     if expert == "greedy":
         from sb3_sacha.baselines.greedy import GreedyPolicy
 

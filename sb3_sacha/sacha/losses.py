@@ -37,12 +37,16 @@ def counterfactual_actor_loss(
 ) -> th.Tensor:
     """Eq. 5: score-function gradient with the multi-agent advantage Q_i(a_i) - b - alpha log pi(a_i), a_i ~ pi.
 
-    The advantage is a constant for the gradient; ``q_values`` must carry no gradient.
+    ``actions`` holds one draw a_i per row, (B,), or S draws per row, (S, B): the estimate is then the mean over the
+    draws (the same expectation of Eq. 5 with less variance). The advantage is a constant for the gradient;
+    ``q_values`` must carry no gradient.
     """
-    log_pi = log_probs.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
+    draws = actions.unsqueeze(0) if actions.dim() == 1 else actions  # (S, B)
+    rows = draws.transpose(0, 1)  # (B, S)
+    log_pi = log_probs.gather(-1, rows)
     baseline = counterfactual_baseline(q_values, log_probs.exp())
-    advantage = q_values.gather(-1, actions.unsqueeze(-1)).squeeze(-1) - baseline - alpha * log_pi
-    return -(weights * log_pi * advantage.detach()).mean()
+    advantage = q_values.gather(-1, rows) - baseline.unsqueeze(-1) - alpha * log_pi
+    return -(weights.unsqueeze(-1) * log_pi * advantage.detach()).mean()
 
 
 def expected_actor_loss(q_values: th.Tensor, log_probs: th.Tensor, alpha: th.Tensor | float, weights: th.Tensor) -> th.Tensor:

@@ -232,6 +232,8 @@ class SACHA(OffPolicyAlgorithm):
     :param actor_loss: ``"counterfactual"`` (the paper's Eq. 5 with the counterfactual baseline of Eq. 6),
         ``"expected"`` (discrete SAC's exact expectation, the reverse KL) or ``"forward_kl"`` (cross-entropy from the
         critic's Boltzmann policy softmax(Q/alpha))
+    :param actor_samples: draws of a_i ~ pi per row in the ``"counterfactual"`` estimate of Eq. 5, averaged; 1 is
+        one draw per row, as Eq. 5 is written for a sample; more draws estimate the same expectation with less variance
     :param target_update_interval: gradient steps between two Polyak updates of the target networks
     :param n_steps: length of the TD returns: 1 is Eq. 3 as written; ``n > 1`` sums the rewards of up to n steps of
         the episode before bootstrapping with gamma^n, as DHC (whose rewards the paper uses) does
@@ -282,6 +284,7 @@ class SACHA(OffPolicyAlgorithm):
     actor_delay: int = 0
     anchor_coef: float | Schedule = 0.0
     actor_lr_scale: float = 1.0
+    actor_samples: int = 1
     pretrain_timesteps: int = 0  # agent-steps of planner warm start (pretrain)
     pretrain_total: int = 0  # agent-steps over which the warm start's expert share anneals
     pretrain_settings: dict[str, Any] | None = None
@@ -302,6 +305,7 @@ class SACHA(OffPolicyAlgorithm):
         ent_coef: str | float = "auto_0.05",
         target_entropy: str | float = "auto",
         actor_loss: str = "counterfactual",
+        actor_samples: int = 1,
         target_update_interval: int = 1,
         n_steps: int = 1,
         greedy_rollouts: float = 0.25,
@@ -323,6 +327,8 @@ class SACHA(OffPolicyAlgorithm):
         check_choice("actor_neighbor_actions", actor_neighbor_actions, ACTOR_NEIGHBOR_ACTIONS)
         check_arguments(learning_rate, buffer_size, learning_starts, batch_size, tau, gamma, train_freq, gradient_steps,
                         ent_coef, target_entropy, target_update_interval, n_steps, greedy_rollouts, stats_window_size)
+        if not is_integer(actor_samples) or actor_samples < 1:
+            raise ValueError(f"SACHA: actor_samples must be an integer >= 1, got {actor_samples!r}")
         if not is_integer(actor_delay) or actor_delay < 0:
             raise ValueError(f"SACHA: actor_delay must be an integer >= 0, got {actor_delay!r}")
         if replay_buffer_class is not None and not (isinstance(replay_buffer_class, type)
@@ -360,6 +366,7 @@ class SACHA(OffPolicyAlgorithm):
         self.ent_coef = ent_coef
         self.target_entropy = target_entropy
         self.actor_loss = actor_loss
+        self.actor_samples = int(actor_samples)
         self.target_update_interval = target_update_interval
         self.n_steps = n_steps  # checked by the replay buffer
         self.greedy_rollouts = float(greedy_rollouts)
@@ -565,7 +572,8 @@ class SACHA(OffPolicyAlgorithm):
             return losses.expected_actor_loss(q_pi, log_probs, alpha, weights)
         if self.actor_loss == "forward_kl":
             return losses.forward_kl_actor_loss(q_pi, log_probs, alpha, weights)
-        sampled = th.distributions.Categorical(logits=logits.detach()).sample()  # a_i ~ pi in Eq. 5
+        draws = th.Size((self.actor_samples,)) if self.actor_samples > 1 else th.Size()
+        sampled = th.distributions.Categorical(logits=logits.detach()).sample(draws)  # a_i ~ pi in Eq. 5
         return losses.counterfactual_actor_loss(q_pi, log_probs, sampled, alpha, weights)
 
     def _anchor_kl(self, obs: MultiAgentObservation, hidden: th.Tensor | None, log_probs: th.Tensor,
