@@ -31,6 +31,10 @@ for name in "${names[@]}"; do
     attn_defaults_seed3_2threads) THREADS=2 run $name AttnPolicy '{}' '{}' 3 & ;;  # alone on the machine
     attn_batch512_freq2) run $name AttnPolicy '{"batch_size": 512, "train_freq": 2}' '{}' & ;;
     comm_batch512_freq2) run $name AttnCommPolicy '{"batch_size": 512, "train_freq": 2}' '{}' & ;;
+    attn_batch384) run $name AttnPolicy '{"batch_size": 384}' '{}' & ;;
+    attn_samples8) run $name AttnPolicy '{"actor_samples": 8}' '{}' & ;;
+    attn_samples8_seed3) run $name AttnPolicy '{"actor_samples": 8}' '{}' 3 & ;;
+    comm_samples8) run $name AttnCommPolicy '{"actor_samples": 8}' '{}' & ;;
     comm_batch512) run $name AttnCommPolicy '{"batch_size": 512}' '{}' & ;;
   esac
 done
