@@ -596,7 +596,8 @@ class SACHA(OffPolicyAlgorithm):
         """Warm-start the actor by DAgger behaviour cloning of a planner (beyond the paper; docs/training.md).
 
         :param total_timesteps: agent-steps of the warm start; ``pretrain_timesteps`` counts them across calls.
-        :param expert: ``"pibt"`` (default), ``"greedy"`` or an object with an SB3-style ``predict`` bound to the env.
+        :param expert: ``"pibt"`` (default), ``"pibt_swap"``, ``"greedy"`` or an object with an SB3-style ``predict`` bound
+            to the env.
         :param settings: a :class:`~sb3_sacha.sacha.imitation.DAggerSettings` (its defaults otherwise).
         :param callback: an SB3 callback, called once per vector step (e.g. for checkpoints).
         :param schedule_timesteps: agent-steps over which the expert's share anneals, counted from the first call.
