@@ -98,11 +98,15 @@ def main() -> None:
     args = parser.parse_args()
     if args.init and args.beta is None:
         parser.error("--init needs --beta: the schedule of --schedule starts from a new actor")
+    try:
+        init = resolve_model(args.init) if args.init else None
+    except ValueError as error:
+        parser.error(f"--init: {error}")
     checkpoint, venv, model = open_sitting(args, partial(make_env, pool=args.pool))
     if model is not None:
         print(f"resuming {checkpoint} at {model.pretrain_timesteps} agent-steps", flush=True)
     elif args.init:
-        model = SACHA.load(resolve_model(args.init), env=venv)
+        model = SACHA.load(init, env=venv)
         print(f"continuing {args.init} at {model.pretrain_timesteps} agent-steps of DAgger", flush=True)
     else:
         # the shipped models' recipe: one memory per agent (the library's default is now per slot)
@@ -124,7 +128,7 @@ def resolve_model(name: str) -> str:
     """The path of a model zip, or of the shipped model named ``name``."""
     from sb3_sacha.pretrained import pretrained_path
 
-    return name if Path(name).exists() else str(pretrained_path(name))
+    return name if Path(name).is_file() else str(pretrained_path(name))
 
 
 if __name__ == "__main__":

@@ -19,6 +19,7 @@ compiled kernel (numba) on an explicit stack. The plain-Python version is the fa
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -237,6 +238,14 @@ def cell_neighbours(grid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.ascontiguousarray(neighbours), usable.sum(axis=1).astype(np.int64)
 
 
+@lru_cache(maxsize=16)
+def _grid_neighbours(shape: tuple[int, int], cells: bytes) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`cell_neighbours` of the bool grid packed as ``cells``, kept for the next steps on the same map."""
+    neighbours, degree = cell_neighbours(np.frombuffer(cells, dtype=bool).reshape(shape))
+    neighbours.flags.writeable = degree.flags.writeable = False
+    return neighbours, degree
+
+
 def usable_actions(grid: np.ndarray, positions: np.ndarray) -> np.ndarray:
     """(n, 5) bool: whether each action's target cell is on the map and free of obstacles (stay always is)."""
     grid = np.asarray(grid, dtype=bool)
@@ -310,7 +319,7 @@ def pibt_actions(
     order = np.argsort(-priorities, kind="stable")
     plan = _plan_kernel if _plan_kernel is not None and USE_KERNEL else _plan
     if swap:
-        neighbours, degree = cell_neighbours(grid)
+        neighbours, degree = _grid_neighbours(grid.shape, grid.tobytes())
         dist = np.ascontiguousarray(distances.reshape(n, -1))
         goal = dist.argmin(axis=1).astype(np.int64)
     else:

@@ -51,14 +51,10 @@ def make_expert(expert: str | Expert, env: Any, seed: int | None) -> Expert:
         if not callable(getattr(expert, "predict", None)):
             raise TypeError(f"expert must be one of {EXPERTS} or have a predict method, got {type(expert).__name__}")
         return expert
-    if expert in ("pibt", "pibt_swap"):
-        from sb3_sacha.baselines.pibt import PIBTPolicy, PIBTSwapPolicy
+    if expert in EXPERTS:
+        from sb3_sacha.baselines import make_baseline
 
-        return (PIBTSwapPolicy if expert == "pibt_swap" else PIBTPolicy)(env, seed=seed)
-    if expert == "greedy":
-        from sb3_sacha.baselines.greedy import GreedyPolicy
-
-        return GreedyPolicy(env, seed=seed)
+        return make_baseline(expert, env, seed=seed)
     raise ValueError(f"expert must be one of {EXPERTS} or an object with predict, got {expert!r}")
 
 
