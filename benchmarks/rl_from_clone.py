@@ -62,7 +62,7 @@ FIELDS = ("wall_s", "agent_steps", "n_updates", "random_success", "warehouse_suc
 
 def warehouse_instances(pool: str) -> list[int]:
     """The indices of the MovingAI-map (warehouse) instances of the pool named ``pool``."""
-    return [index for index, task in enumerate(POOLS[pool]) if task[1] is None]
+    return [index for index, task in enumerate(POOLS[pool]) if isinstance(task[0], str)]
 
 
 def clone_entropy(model: SACHA, steps: int) -> float:

@@ -8,7 +8,8 @@ The last form continues DAgger from a trained model (a zip or a shipped model's 
 PIBT with LaCAM*'s swap operation; the expert's share is then the constant ``--beta``.
 
 The training task is a fixed pool of instances (random 32 x 32 and 64 x 64 maps of density 0.1-0.2 and the
-MovingAI warehouse map, 16-64 agents, random starts and goals at every episode; ``TASK_POOL``). Every
+MovingAI warehouse map, 16-64 agents, random starts and goals at every episode; ``TASK_POOL``; ``--pool`` names
+others, e.g. ``rooms``: generated maps of rooms and doorways beside the warehouse). Every
 ``--checkpoint-minutes`` the model (policy, optimisers, ``pretrain_timesteps``) is saved to ``OUT/checkpoint.zip``
 and one line is appended to ``OUT/progress.csv`` (wall-clock seconds, agent-steps, expert share, loss, accuracy,
 training success rate). Running the command again resumes from the checkpoint and continues the same schedule.
@@ -25,7 +26,7 @@ from sittings import SittingCallback, append_row, open_sitting, save_checkpoint,
 
 from sb3_sacha import SACHA, AgentVecEnv
 from sb3_sacha.envs import POMAPFEnv
-from sb3_sacha.envs.samplers import RandomGridSampler
+from sb3_sacha.envs.samplers import RandomGridSampler, RoomMapSampler
 from sb3_sacha.sacha.imitation import EXPERTS, DAggerSettings
 
 #: (map, density or None for a MovingAI map, agents, step limit) of every instance of the training pool
@@ -48,8 +49,17 @@ WAREHOUSE_POOL: list[tuple[str | int, float | None, int, int]] = [
     ("warehouse-10-20-10-2-1", None, 32, 512),
     *[("warehouse-10-20-10-2-1", None, 64, 512)] * 4,
 ]
+#: a pool of crowds in narrow passages: generated maps of rooms and doorways (:class:`RoomMapSampler`, like the game
+#: map den312d, which it does not contain), the warehouse, and two random-map crowds, 64 agents each
+ROOMS_POOL: list[tuple[str | int | RoomMapSampler, float | None, int, int]] = [
+    *[(RoomMapSampler((64, 64)), None, 64, 512)] * 2,
+    (RoomMapSampler((81, 65)), None, 64, 512),
+    *[("warehouse-10-20-10-2-1", None, 64, 512)] * 3,
+    (32, 0.10, 64, 256),
+    (64, 0.15, 64, 256),
+]
 #: the training pools by name (``--pool`` of ``rl_from_clone.py``)
-POOLS = {"crowd": TASK_POOL, "warehouse": WAREHOUSE_POOL}
+POOLS = {"crowd": TASK_POOL, "warehouse": WAREHOUSE_POOL, "rooms": ROOMS_POOL}
 FIELDS = ("wall_s", "agent_steps", "beta", "loss", "accuracy", "train_success", "episodes")
 
 
@@ -57,9 +67,9 @@ def make_env(seed: int, hurl_lambda: float = 0.1, pool: str = "crowd") -> AgentV
     """The AgentVecEnv of the pool named ``pool`` (:data:`POOLS`), seeded; ``hurl_lambda`` is Eq. 1's lambda (1: no
     shaping)."""
 
-    def builder(task: tuple[str | int, float | None, int, int]):
+    def builder(task: tuple[str | int | RoomMapSampler, float | None, int, int]):
         source, density, agents, limit = task
-        grid = RandomGridSampler(int(source), density) if density is not None else source
+        grid = RandomGridSampler(int(source), density) if density is not None else source  # type: ignore[arg-type]
         return lambda: POMAPFEnv(grid, num_agents=agents, max_episode_steps=limit, hurl_lambda=hurl_lambda)
 
     if pool not in POOLS:

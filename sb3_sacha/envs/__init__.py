@@ -25,7 +25,7 @@ from sb3_sacha.envs.registration import (
     make_random_pomapf,
     register_envs,
 )
-from sb3_sacha.envs.samplers import RandomGridSampler
+from sb3_sacha.envs.samplers import RandomGridSampler, RoomMapSampler
 from sb3_sacha.envs.scenarios import generate_scenarios, save_scen
 from sb3_sacha.envs.vec_env import AgentVecEnv
 from sb3_sacha.envs.view import InstanceView
@@ -45,6 +45,7 @@ __all__ = [
     "POMAPFEnv",
     "RANDOM_ENV_ID",
     "RandomGridSampler",
+    "RoomMapSampler",
     "RewardConfig",
     "RowLayout",
     "connected_components",
