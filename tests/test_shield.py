@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from test_pibt import check_joint_step, env_accepts, random_case
+from test_pibt import check_joint_step, dead_end_env, env_accepts, random_case
 
 from sb3_sacha import SACHA
 from sb3_sacha.baselines import GreedyPolicy, PIBTPolicy, ShieldedPolicy, greedy_actions, shield_actions
@@ -93,15 +93,15 @@ def test_bad_probabilities_raise():
 
 @settings(max_examples=80, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), rows=st.integers(1, 7), cols=st.integers(1, 7), density=st.floats(0.0, 0.5),
-       fill=st.floats(0.2, 1.0), sample=st.booleans(), peaked=st.booleans())
-def test_random_preferences_never_collide(seed, rows, cols, density, fill, sample, peaked):
+       fill=st.floats(0.2, 1.0), sample=st.booleans(), peaked=st.booleans(), swap=st.booleans())
+def test_random_preferences_never_collide(seed, rows, cols, density, fill, sample, peaked, swap):
     case = random_case(seed, rows, cols, density, fill)
     if case is None:
         return
     rng, grid, positions, goals, distances = case
     n = len(positions)
     probs = rng.dirichlet(np.full(5, 0.2 if peaked else 1.0), size=n)
-    actions = shield_actions(grid, distances, positions, probs, rng.random(n), rng, sample=sample)
+    actions = shield_actions(grid, distances, positions, probs, rng.random(n), rng, sample=sample, swap=swap)
     check_joint_step(grid, positions, actions)
     env_accepts(grid, positions, goals, actions)
 
@@ -203,6 +203,33 @@ def test_shielded_scripted_policies_never_collide_and_the_shield_unblocks_them()
         assert collisions == 0
     # the one-hot choices of a blind policy, ordered by distance behind the first: about PIBT
     assert wins["shielded downhill"] >= max(wins["greedy"], wins["downhill"]) + 6, wins
+
+
+def test_swap_shield_lets_a_blind_policy_pass_in_a_dead_end_corridor():
+    """Shielded by plain CS-PIBT, two agents of a distance-following policy deadlock in a one-cell corridor with a
+    dead end; planned with the swap operation (the ``pibt_swap`` shield) they always pass each other."""
+    plain, swapped = [], []
+    for seed in range(12):
+        for swap, record in ((False, plain), (True, swapped)):
+            env = dead_end_env()
+            success, collisions = run(env, ShieldedPolicy(Downhill(env), env, seed=seed, swap=swap))
+            assert collisions == 0
+            record.append(success)
+    assert all(swapped), swapped
+    assert not all(plain), "the layout must be one the plain shield fails on"
+
+
+def test_named_shields_build_their_planner_and_an_unknown_name_is_refused():
+    from sb3_sacha.evaluation.policies import SHIELDS, shielded
+    from sb3_sacha.evaluation.rollouts import bind_policy
+
+    env = dead_end_env()
+    assert SHIELDS == ("pibt", "pibt_swap")
+    assert shielded(Downhill(env), env, "pibt_swap").swap and not shielded(Downhill(env), env, "pibt").swap
+    with pytest.raises(ValueError, match="unknown shield 'cbs'"):
+        bind_policy(Downhill(env), env, shield="cbs")
+    with pytest.raises(ValueError, match="unknown shield"):
+        bind_policy("pibt", env, shield="cbs")
 
 
 class FixedProbabilities:

@@ -90,6 +90,7 @@ def shield_actions(
     priorities: np.ndarray,
     rng: np.random.Generator | None = None,
     sample: bool = False,
+    swap: bool = False,
 ) -> np.ndarray:
     """(n,) int64 collision-free actions of the agents of one instance, by CS-PIBT (see the module docstring).
 
@@ -101,6 +102,8 @@ def shield_actions(
     :param rng: random tie breaking, and the draws of ``sample``; None breaks ties by action order.
     :param sample: draw each agent's first choice from its distribution (needs ``rng``) instead of taking the most
         probable action.
+    :param swap: plan with LaCAM*'s swap operation (``pibt_actions(swap=True)``), beyond CS-PIBT: two agents that
+        must pass each other in a corridor back out together instead of deadlocking.
     """
     positions = np.asarray(positions)
     probs = _check_probs(action_probs, len(positions))
@@ -112,7 +115,7 @@ def shield_actions(
         preferences = probs.copy()
         drawn = np.flatnonzero(first >= 0)
         preferences[drawn, first[drawn]] = np.inf  # ahead of every probability
-    return pibt_actions(grid, distances, positions, priorities, preferences=preferences, rng=rng)
+    return pibt_actions(grid, distances, positions, priorities, preferences=preferences, rng=rng, swap=swap)
 
 
 def _probability_function(model: Any) -> ProbabilityFunction | None:
@@ -148,12 +151,14 @@ class ShieldedPolicy(PrioritisedPolicy):
     :param model: a SACHA model, a SACHA policy, or anything with SB3's ``predict``.
     :param env: a :class:`~sb3_sacha.envs.POMAPFEnv` or an :class:`~sb3_sacha.envs.AgentVecEnv` (wrappers are unwrapped).
     :param seed: seed of the tie breaks and of the first choices sampled with ``deterministic=False``.
+    :param swap: plan with PIBT's swap operation (see :func:`shield_actions`; the shield named ``pibt_swap``).
     """
 
-    def __init__(self, model: Any, env: Any, seed: int | None = None) -> None:
+    def __init__(self, model: Any, env: Any, seed: int | None = None, swap: bool = False) -> None:
         if not callable(getattr(model, "predict", None)) and not callable(getattr(model, "action_probabilities", None)):
             raise TypeError(f"ShieldedPolicy needs a model with predict(), got {type(model).__name__}")
         self.model = model
+        self.swap = bool(swap)
         super().__init__(env, seed)
 
     def action_probabilities(
@@ -186,6 +191,6 @@ class ShieldedPolicy(PrioritisedPolicy):
         def plan(view: InstanceView) -> np.ndarray:
             priorities, rng = self.planning_inputs(view, deterministic, episode_start)
             return shield_actions(view.grid, view.distances, view.positions, probs[view.rows],
-                                  priorities, rng=rng, sample=not deterministic)
+                                  priorities, rng=rng, sample=not deterministic, swap=self.swap)
 
         return self.each_instance(plan, views), next_state

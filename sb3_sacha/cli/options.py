@@ -187,7 +187,8 @@ def add_policy_options(parser: argparse.ArgumentParser, seed_help: str) -> None:
     :param parser: the command's parser
     :param seed_help: what ``--seed`` seeds in this command
     """
-    parser.add_argument("--shield", choices=SHIELDS, help="make the policy's actions collision-free with PIBT")
+    parser.add_argument("--shield", choices=SHIELDS, help="make the policy's actions collision-free with PIBT (CS-PIBT); "
+                                                         "pibt_swap: PIBT with LaCAM*'s swap operation")
     parser.add_argument("--seed", type=int, default=0, help=seed_help)
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument("--deterministic", dest="deterministic", action="store_true", default=None,

@@ -35,15 +35,29 @@ __all__ = [
     "baseline_names",
     "check_heuristic_norm",
     "check_observation_space",
+    "check_shield",
     "execution_mode_default",
     "pomapf_row_observation",
     "resolve_policy",
     "sacha_action_probabilities",
     "sacha_probability_function",
+    "shielded",
 ]
 
-#: Safety layers ``--shield`` accepts.
-SHIELDS = ("pibt",)
+#: Safety layers ``--shield`` accepts: CS-PIBT, and CS-PIBT planned with LaCAM*'s swap operation.
+SHIELDS = ("pibt", "pibt_swap")
+
+
+def check_shield(shield: str | None) -> None:
+    """ValueError unless ``shield`` is None or one of :data:`SHIELDS`."""
+    if shield is not None and shield not in SHIELDS:
+        raise ValueError(f"unknown shield {shield!r}; known: {', '.join(SHIELDS)}")
+
+
+def shielded(policy: Any, env: Any, shield: str, seed: int | None = None) -> ShieldedPolicy:
+    """``policy`` made collision-free by the shield named ``shield`` (:data:`SHIELDS`) on ``env``."""
+    check_shield(shield)
+    return ShieldedPolicy(policy, env, seed=seed, swap=shield == "pibt_swap")
 
 
 def baseline_names() -> tuple[str, ...]:
@@ -223,8 +237,8 @@ class PolicySource:
             self.load()
             active = ActiveRowsModel(self.model)
             policy = active
-        if self.shield == "pibt":
-            policy = ShieldedPolicy(policy, env, seed=seed)
+        if self.shield is not None:
+            policy = shielded(policy, env, self.shield, seed)
         return policy, active
 
 
@@ -238,8 +252,7 @@ def resolve_policy(spec: str, shield: str | None = None, fov_size: int = 9, num_
                    heuristic_norm: str | None = None) -> PolicySource:
     """``spec`` as a baseline name or a model file (loaded by the safe path and checked against the environment's
     ``fov_size``, ``num_neighbors`` and, when given, ``heuristic_norm``); ValueError with a one-line reason."""
-    if shield is not None and shield not in SHIELDS:
-        raise ValueError(f"unknown shield {shield!r}; known: {', '.join(SHIELDS)}")
+    check_shield(shield)
     names = baseline_names()
     if spec in names:
         return PolicySource(spec, "baseline", shield)

@@ -19,7 +19,7 @@ from sb3_sacha.common.validation import check_positive_int
 from sb3_sacha.envs.layout import RowLayout
 from sb3_sacha.envs.pictures import check_picture_format, save_episode
 from sb3_sacha.envs.pomapf import POMAPFEnv
-from sb3_sacha.evaluation.policies import PolicySource, pomapf_row_observation, resolve_policy
+from sb3_sacha.evaluation.policies import PolicySource, pomapf_row_observation, resolve_policy, shielded
 
 __all__ = ["Episode", "bind_policy", "render_episode", "rollout", "run_episode"]
 
@@ -105,7 +105,7 @@ def bind_policy(policy: Any, env: Any, shield: str | None = None, seed: int | No
 
     :param policy: a baseline name, a model path, a :class:`PolicySource`, or an object with ``predict``
     :param env: the POMAPFEnv or AgentVecEnv it acts in
-    :param shield: make the actions collision-free with this shield (``pibt``), or None
+    :param shield: make the actions collision-free with this shield (``pibt`` or ``pibt_swap``), or None
     :param seed: seed of the baselines' and the shield's tie breaks
     :return: (predictor, ActiveRowsModel or None)
     """
@@ -118,9 +118,7 @@ def bind_policy(policy: Any, env: Any, shield: str | None = None, seed: int | No
     if not hasattr(policy, "predict"):
         raise TypeError(f"policy must be a name, a model path or an object with predict(), got {type(policy).__name__}")
     if shield is not None:
-        from sb3_sacha.baselines.shield import ShieldedPolicy
-
-        return ShieldedPolicy(policy, env, seed=seed), None
+        return shielded(policy, env, shield, seed), None
     return policy, None
 
 
