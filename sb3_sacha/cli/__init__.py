@@ -24,6 +24,7 @@ COMMANDS: dict[str, str] = {
     "render": "draw an episode of a policy as a GIF, PNG or SVG (like the paper's Fig. 1)",
     "demo": "the shipped model plans on a MovingAI map beside PIBT and greedy (--train: train one)",
     "scen": "seeded random MovingAI scenario files {map}-{label}-{k}.scen for maps",
+    "maps": "seeded generated MovingAI maps {name}-{k}.map: rooms and doorways, or random obstacles",
 }
 
 EPILOG = """examples:
@@ -34,6 +35,7 @@ EPILOG = """examples:
   sb3-sacha benchmark --policy pibt --maps-dir my-maps --scen-dir my-scen
   sb3-sacha render --policy sacha --map den312d --agents 16 --out episode.gif
   sb3-sacha scen --map den312d --agents 64 --files 25 --seed 0 --out my-scen
+  sb3-sacha maps --kind rooms --size 81x65 --files 5 --seed 0 --out my-maps
 
 Run 'sb3-sacha COMMAND --help' for the options of one command."""
 
