@@ -115,7 +115,7 @@ def test_the_training_pools_are_named_and_a_warehouse_pool_weights_the_warehouse
     from rl_from_clone import warehouse_instances
     from warm_start import POOLS, make_env
 
-    assert set(POOLS) == {"crowd", "warehouse"}
+    assert set(POOLS) == {"crowd", "warehouse", "rooms"}
     warehouse_share = {}
     for name, pool in POOLS.items():
         venv, warehouse = make_env(0, pool=name), warehouse_instances(name)
@@ -125,6 +125,21 @@ def test_the_training_pools_are_named_and_a_warehouse_pool_weights_the_warehouse
     assert warehouse_share["warehouse"] > 0.5 > warehouse_share["crowd"]
     with pytest.raises(ValueError, match="pool 'maze'"):
         make_env(0, pool="maze")
+
+
+def test_the_rooms_pool_draws_connected_room_maps_that_are_not_counted_as_the_warehouse() -> None:
+    from rl_from_clone import warehouse_instances
+    from warm_start import POOLS, make_env
+
+    from sb3_sacha.envs import RoomMapSampler, connected_components
+
+    rooms = [index for index, task in enumerate(POOLS["rooms"]) if isinstance(task[0], RoomMapSampler)]
+    assert len(rooms) == 3 and not set(rooms) & set(warehouse_instances("rooms"))
+    venv = make_env(0, pool="rooms")
+    venv.reset()
+    for index in rooms:
+        grid = venv.envs[index].instance.grid
+        assert connected_components(grid).max() == 0 and 0.2 < grid.mean() < 0.8
 
 
 def test_a_sitting_may_resume_on_a_pool_of_another_size(tmp_path: Path) -> None:
