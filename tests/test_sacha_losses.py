@@ -88,7 +88,8 @@ def test_many_draws_per_row_approach_the_expected_gradient() -> None:
     grad_of = partial(logits_grad, logits0)
     alpha, weights = 0.2, th.ones(7)
     expected = grad_of(lambda lg: losses.expected_actor_loss(q, F.log_softmax(lg, -1), alpha, weights))
-    draws = th.distributions.Categorical(logits=logits0).sample(th.Size((20_000,)))
+    generator = th.Generator().manual_seed(0)  # seeded: the test must not depend on the global RNG's state
+    draws = th.multinomial(F.softmax(logits0, dim=-1), 80_000, replacement=True, generator=generator).T
     estimate = grad_of(lambda lg: losses.counterfactual_actor_loss(q, F.log_softmax(lg, -1), draws, alpha, weights))
     th.testing.assert_close(estimate, expected, rtol=0.0, atol=0.02 * float(expected.abs().max()))
 

@@ -32,6 +32,7 @@ for name in "${names[@]}"; do
     attn_batch512_freq2) run $name AttnPolicy '{"batch_size": 512, "train_freq": 2}' '{}' & ;;
     comm_batch512_freq2) run $name AttnCommPolicy '{"batch_size": 512, "train_freq": 2}' '{}' & ;;
     attn_batch384) run $name AttnPolicy '{"batch_size": 384}' '{}' & ;;
+    comm_batch384) run $name AttnCommPolicy '{"batch_size": 384}' '{}' & ;;
     attn_samples8) run $name AttnPolicy '{"actor_samples": 8}' '{}' & ;;
     attn_samples8_seed3) run $name AttnPolicy '{"actor_samples": 8}' '{}' 3 & ;;
     comm_samples8) run $name AttnCommPolicy '{"actor_samples": 8}' '{}' & ;;
