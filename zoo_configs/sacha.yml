@@ -13,7 +13,7 @@
 #     (docs/benchmarks.md, "The paper's algorithm by default"), with the library defaults for the SAC settings (TD
 #     discount 0.95, the paper's counterfactual actor loss and target actor, a quarter of the instances acting
 #     greedily in rollouts (greedy_rollouts
-#     0.25), learning rate 3e-4 -> 3e-5, batch 256 agent rows, buffer 1M, temperature auto_0.05 towards an annealed
+#     0.25), learning rate 3e-4 -> 3e-5, batch 384 agent rows, buffer 1M, temperature auto_0.05 towards an annealed
 #     target entropy) and the "compact" network preset ("paper" gives the authors' widths, slow on a CPU).
 #   * the curriculum's promotion rule: success >= 0.9 over the last 100 counted episodes of a task (DHC's values),
 #     + 1 agent / + 5 map cells per promotion (DHC's steps), at most 0.2 agents per map cell, 72 agent rows (so the

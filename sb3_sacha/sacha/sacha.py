@@ -297,7 +297,7 @@ class SACHA(OffPolicyAlgorithm):
         learning_rate: float | Schedule = DEFAULT_LEARNING_RATE,
         buffer_size: int = 1_000_000,
         learning_starts: int = 2_000,
-        batch_size: int = 256,
+        batch_size: int = 384,
         tau: float = 0.005,
         gamma: float = 0.95,
         train_freq: int | tuple[int, str] = 1,
@@ -472,7 +472,7 @@ class SACHA(OffPolicyAlgorithm):
             return self.log_ent_coef.detach().exp()
         return self.ent_coef_tensor
 
-    def train(self, gradient_steps: int, batch_size: int = 256) -> None:
+    def train(self, gradient_steps: int, batch_size: int = 384) -> None:
         self.policy.set_training_mode(True)
         optimizers = [self.actor.optimizer, self.critic.optimizer]
         if self.ent_coef_optimizer is not None:

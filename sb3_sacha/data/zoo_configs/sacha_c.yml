@@ -15,7 +15,7 @@
 #     online actor in the TD target; the counterfactual loss and target actor are the defaults now) and the other
 #     SAC settings of today (TD
 #     discount 0.95, a quarter of the instances acting greedily in rollouts (greedy_rollouts
-#     0.25), learning rate 3e-4 -> 3e-5, batch 256 agent rows, buffer 1M, temperature auto_0.05 towards an annealed
+#     0.25), learning rate 3e-4 -> 3e-5, batch 384 agent rows, buffer 1M, temperature auto_0.05 towards an annealed
 #     target entropy) and the "compact" network preset ("paper" gives the authors' widths, slow on a CPU).
 #   * the curriculum's promotion rule: success >= 0.9 over the last 100 counted episodes of a task (DHC's values),
 #     + 1 agent / + 5 map cells per promotion (DHC's steps), at most 0.2 agents per map cell, 72 agent rows (so the

@@ -16,7 +16,7 @@
 # Already the paper's form by default: the counterfactual actor loss (Eq. 5-6), the target actor in Eq. 3, 1-step TD
 #   targets.
 # Not fixed by the paper, kept from the defaults: the "compact" network widths ("paper" gives the authors' widths, slow
-#   on a CPU), learning rate 3e-4 -> 3e-5, batch 256 agent rows, buffer 1M, vertex_conflicts lowest_index (the
+#   on a CPU), learning rate 3e-4 -> 3e-5, batch 384 agent rows, buffer 1M, vertex_conflicts lowest_index (the
 #   authors' environment), the curriculum's promotion rule of sacha.yml.
 POMAPF-v0:
   n_timesteps: 300000
