@@ -58,10 +58,10 @@ def table(runs: list[tuple[str, dict]], pibt: dict | None) -> str:
             if pibt:
                 cells.append(f"{row['avg_step'] / base['avg_step']:.2f}" if base else "—")
         lines.append("| " + " | ".join(cells) + " |")
-    summary = [f"* {label}: average step below the paper's best learned method in {wins[k]} of "
-               f"{sum(1 for key in settings if key in rows and best_learned(*key) is not None)} settings"
-               for k, (label, rows) in enumerate(runs)]
-    return "\n".join(lines + [""] + summary) + "\n"
+    compared = [sum(1 for key in settings if key in rows and best_learned(*key) is not None) for _, rows in runs]
+    summary = [f"* {label}: average step below the paper's best learned method in {wins[k]} of {compared[k]} settings"
+               for k, (label, _) in enumerate(runs) if compared[k]]  # none on maps outside Table II
+    return "\n".join(lines + ([""] + summary if summary else [])) + "\n"
 
 
 def main() -> None:
