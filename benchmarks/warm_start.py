@@ -9,7 +9,8 @@ PIBT with LaCAM*'s swap operation; the expert's share is then the constant ``--b
 
 The training task is a fixed pool of instances (random 32 x 32 and 64 x 64 maps of density 0.1-0.2 and the
 MovingAI warehouse map, 16-64 agents, random starts and goals at every episode; ``TASK_POOL``; ``--pool`` names
-others, e.g. ``rooms``: generated maps of rooms and doorways beside the warehouse). Every
+others, e.g. ``rooms``: generated maps of rooms and doorways beside the warehouse, and ``doorways``, where such maps
+hold five of the eight instances). Every
 ``--checkpoint-minutes`` the model (policy, optimisers, ``pretrain_timesteps``) is saved to ``OUT/checkpoint.zip``
 and one line is appended to ``OUT/progress.csv`` (wall-clock seconds, agent-steps, expert share, loss, accuracy,
 training success rate). Running the command again resumes from the checkpoint and continues the same schedule.
@@ -58,8 +59,17 @@ ROOMS_POOL: list[tuple[str | int | RoomMapSampler, float | None, int, int]] = [
     (32, 0.10, 64, 256),
     (64, 0.15, 64, 256),
 ]
+#: a pool weighted towards crowds at doorways: five of its eight instances are generated room maps (64 x 64, 81 x 65
+#: and 96 x 96, 320 of its 512 agent rows), with the warehouse twice and a random-map crowd kept against forgetting
+DOORWAYS_POOL: list[tuple[str | int | RoomMapSampler, float | None, int, int]] = [
+    *[(RoomMapSampler((64, 64)), None, 64, 512)] * 2,
+    *[(RoomMapSampler((81, 65)), None, 64, 512)] * 2,
+    (RoomMapSampler((96, 96)), None, 64, 512),
+    *[("warehouse-10-20-10-2-1", None, 64, 512)] * 2,
+    (32, 0.10, 64, 256),
+]
 #: the training pools by name (``--pool`` of ``rl_from_clone.py``)
-POOLS = {"crowd": TASK_POOL, "warehouse": WAREHOUSE_POOL, "rooms": ROOMS_POOL}
+POOLS = {"crowd": TASK_POOL, "warehouse": WAREHOUSE_POOL, "rooms": ROOMS_POOL, "doorways": DOORWAYS_POOL}
 FIELDS = ("wall_s", "agent_steps", "beta", "loss", "accuracy", "train_success", "episodes")
 
 

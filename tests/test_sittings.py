@@ -115,7 +115,7 @@ def test_the_training_pools_are_named_and_a_warehouse_pool_weights_the_warehouse
     from rl_from_clone import warehouse_instances
     from warm_start import POOLS, make_env
 
-    assert set(POOLS) == {"crowd", "warehouse", "rooms"}
+    assert set(POOLS) == {"crowd", "warehouse", "rooms", "doorways"}
     warehouse_share = {}
     for name, pool in POOLS.items():
         venv, warehouse = make_env(0, pool=name), warehouse_instances(name)
@@ -127,19 +127,23 @@ def test_the_training_pools_are_named_and_a_warehouse_pool_weights_the_warehouse
         make_env(0, pool="maze")
 
 
-def test_the_rooms_pool_draws_connected_room_maps_that_are_not_counted_as_the_warehouse() -> None:
+@pytest.mark.parametrize("pool, room_instances", [("rooms", 3), ("doorways", 5)])
+def test_the_room_pools_draw_connected_room_maps_that_are_not_counted_as_the_warehouse(pool: str, room_instances: int) -> None:
     from rl_from_clone import warehouse_instances
     from warm_start import POOLS, make_env
 
     from sb3_sacha.envs import RoomMapSampler, connected_components
 
-    rooms = [index for index, task in enumerate(POOLS["rooms"]) if isinstance(task[0], RoomMapSampler)]
-    assert len(rooms) == 3 and not set(rooms) & set(warehouse_instances("rooms"))
-    venv = make_env(0, pool="rooms")
+    rooms = [index for index, task in enumerate(POOLS[pool]) if isinstance(task[0], RoomMapSampler)]
+    assert len(rooms) == room_instances and not set(rooms) & set(warehouse_instances(pool))
+    venv = make_env(0, pool=pool)
     venv.reset()
+    shapes = set()
     for index in rooms:
         grid = venv.envs[index].instance.grid
+        shapes.add(grid.shape)
         assert connected_components(grid).max() == 0 and 0.2 < grid.mean() < 0.8
+    assert len(shapes) == len({task[0].map_size for task in POOLS[pool] if isinstance(task[0], RoomMapSampler)})
 
 
 def test_a_sitting_may_resume_on_a_pool_of_another_size(tmp_path: Path) -> None:
