@@ -140,6 +140,15 @@ def test_cli_refuses_to_overwrite_without_force(tmp_path, capsys) -> None:
     assert (tmp_path / "random-32-32-10-dev-1.scen").read_text() != before
 
 
+def test_cli_refuses_a_clash_before_it_generates_any_scenario(tmp_path, capsys, monkeypatch) -> None:
+    (tmp_path / "den312d-dev-2.scen").write_text("kept")
+    drawn = []
+    monkeypatch.setattr("sb3_sacha.cli.scen.generate_scenarios", lambda *args, **kwargs: drawn.append(args) or [])
+    assert main(["--map", "den312d", "--agents", "4", "--files", "3", "--out", str(tmp_path)]) == 2
+    assert "den312d-dev-2.scen" in capsys.readouterr().err and drawn == []
+    assert (tmp_path / "den312d-dev-2.scen").read_text() == "kept"
+
+
 @pytest.mark.parametrize(("args", "needle"), [
     (["--agents", "0"], "'0'"),
     (["--agents", "many"], "'many'"),

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sb3_sacha.cli.options import BadInput, OneLineParser, non_negative_int, positive_int, run_command
+from sb3_sacha.cli.options import BadInput, OneLineParser, check_output_folder, non_negative_int, positive_int, run_command
 from sb3_sacha.common.atomic import atomic_dir
 from sb3_sacha.envs.maps import format_map, random_grid
 from sb3_sacha.envs.samplers import RoomMapSampler
@@ -92,18 +92,13 @@ def _prepare(argv: Sequence[str] | None) -> Callable[[], int]:
     """The arguments checked and every map drawn in memory, refused where it would replace a file without --force;
     the writing to do."""
     args = build_parser().parse_args(argv)
-    out: Path = args.out
-    if out.exists() and not out.is_dir():
-        raise BadInput(f"--out {out} exists and is not a folder")
     default_name, draw = _sampler(args)
     name = args.name or default_name
+    files = [f"{name}-{k}.map" for k in range(1, args.files + 1)]
+    check_output_folder(args.out, files, args.force)
     rngs = np.random.default_rng(args.seed).spawn(args.files)
-    maps = {f"{name}-{k}.map": format_map(draw(rng)) for k, rng in enumerate(rngs, start=1)}
-    clashes = [out / file for file in maps if (out / file).exists()]
-    if clashes and not args.force:
-        raise BadInput(f"--out {out} already holds {clashes[0].name} ({len(clashes)} file(s) of this run); "
-                       "pass --force to replace them")
-    return functools.partial(_write, out, maps, name)
+    maps = {file: format_map(draw(rng)) for file, rng in zip(files, rngs)}
+    return functools.partial(_write, args.out, maps, name)
 
 
 def _write(out: Path, maps: dict[str, str], name: str) -> int:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import NoReturn, TypeVar
 
@@ -130,6 +130,23 @@ def write_or_keep(prog: str, option: str, path: Path, write: Callable[[Path], No
         reason = str(error) if isinstance(error, OutputError) else f"cannot write {path}: {error.strerror or error}"
         print(f"{prog}: error: {option}: {reason}; kept in {kept}", file=sys.stderr)
         return kept
+
+
+def check_output_folder(out: Path, names: Iterable[str], force: bool, option: str = "--out") -> None:
+    """Refuse, before any work, an output folder that is a file or already holds one of ``names`` (without ``force``).
+
+    :param out: the folder to be written (created later if missing)
+    :param names: the file names the command will write into it
+    :param force: whether files of these names may be replaced
+    :param option: the option that named the folder, for the message
+    :raises BadInput: naming the option and the first clash
+    """
+    if out.exists() and not out.is_dir():
+        raise BadInput(f"{option} {out} exists and is not a folder")
+    clashes = [name for name in names if (out / name).exists()]
+    if clashes and not force:
+        raise BadInput(f"{option} {out} already holds {clashes[0]} ({len(clashes)} file(s) of this run); "
+                       "pass --force to replace them")
 
 
 # ------------------------------------------------------------------ argument types: one message per kind of bad value

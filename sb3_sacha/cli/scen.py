@@ -15,7 +15,7 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from sb3_sacha.cli.options import BadInput, OneLineParser, non_negative_int, positive_int, run_command
+from sb3_sacha.cli.options import BadInput, OneLineParser, check_output_folder, non_negative_int, positive_int, run_command
 from sb3_sacha.common.atomic import atomic_dir
 from sb3_sacha.envs.maps import MAPS_PATH_ENV, ScenarioFile, _map_stem
 from sb3_sacha.envs.scenarios import DEFAULT_LABEL, check_label, format_scen, generate_scenarios, scen_filename
@@ -54,11 +54,16 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _generate(args: argparse.Namespace) -> dict[str, list[ScenarioFile]]:
-    stems = [_map_stem(name) for name in args.map]
+def _map_stems(maps: list[str]) -> list[str]:
+    """The file stems of the maps named by --map; BadInput where two name the same map."""
+    stems = [_map_stem(name) for name in maps]
     duplicates = sorted({stem for stem in stems if stems.count(stem) > 1})
     if duplicates:
         raise BadInput(f"--map names the map {duplicates[0]!r} twice")
+    return stems
+
+
+def _generate(args: argparse.Namespace) -> dict[str, list[ScenarioFile]]:
     generated = {}
     for name in args.map:
         try:
@@ -75,16 +80,10 @@ def _prepare(argv: Sequence[str] | None) -> Callable[[], int]:
     """The arguments checked and every file generated in memory, refused where it would replace one without --force;
     the writing to do."""
     args = build_parser().parse_args(argv)
-    out: Path = args.out
-    if out.exists() and not out.is_dir():
-        raise BadInput(f"--out {out} exists and is not a folder")
-    generated = _generate(args)
-    names = {stem: [scen_filename(stem, args.label, k) for k in range(1, args.files + 1)] for stem in generated}
-    clashes = [out / name for files in names.values() for name in files if (out / name).exists()]
-    if clashes and not args.force:
-        raise BadInput(f"--out {out} already holds {clashes[0].name} ({len(clashes)} file(s) of this run); "
-                       "pass --force to replace them")
-    return functools.partial(_write, args, generated, names)
+    stems = _map_stems(args.map)
+    names = {stem: [scen_filename(stem, args.label, k) for k in range(1, args.files + 1)] for stem in stems}
+    check_output_folder(args.out, [name for files in names.values() for name in files], args.force)
+    return functools.partial(_write, args, _generate(args), names)
 
 
 def _write(args: argparse.Namespace, generated: dict[str, list[ScenarioFile]], names: dict[str, list[str]]) -> int:
