@@ -7,7 +7,8 @@
 For every run (``LABEL=FILE.json``, a ``sb3-sacha benchmark --out`` file) and setting it prints the success rate
 and the average step per agent, marks a setting whose average step is below the paper's best learned method
 (PRIMAL, DHC, DCC, SACHA, SACHA(C) in Table II) with ``*``, and counts those settings; beside it PIBT's figures and
-the ratio of the run's average step to PIBT's.
+the ratio of the run's average step to PIBT's. ``--cards`` prints the model cards' layout instead: one column per run
+(PIBT's first), each cell ``success / average step``, with the same marks and counts.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from pathlib import Path
 from sb3_sacha.evaluation.paper import map_label, paper_avg_step
 
 LEARNED = ("PRIMAL", "DHC", "DCC", "SACHA", "SACHA(C)")
+STAR = " **\\***"  # the model cards' mark: a bold, escaped asterisk
 
 
 def load(path: Path) -> dict[tuple[str, int], dict]:
@@ -64,10 +66,40 @@ def table(runs: list[tuple[str, dict]], pibt: dict | None) -> str:
     return "\n".join(lines + ([""] + summary if summary else [])) + "\n"
 
 
+def card_table(runs: list[tuple[str, dict]], pibt: dict | None) -> str:
+    """The model cards' layout: one ``success / avg step`` cell per run and setting (PIBT's column first)."""
+    settings = sorted({key for _, rows in runs for key in rows}, key=lambda k: (k[0], k[1]))
+    order = {name: i for i, name in enumerate(("random-32-32-10", "random-64-64-10", "den312d", "warehouse-10-20-10-2-1"))}
+    settings.sort(key=lambda k: (order.get(k[0], 99), k[0], k[1]))
+    header = ["map", "agents", "paper best learned"] + (["PIBT"] if pibt else []) + [label for label, _ in runs]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    wins, compared = [0] * len(runs), [0] * len(runs)
+    for map_name, n in settings:
+        best = best_learned(map_name, n)
+        cells = [map_label(map_name), str(n), f"{best:.1f}" if best is not None else "—"]
+        if pibt:
+            base = pibt.get((map_name, n))
+            cells.append(f"{base['success_rate']:.2f} / {base['avg_step']:.1f}" if base else "—")
+        for k, (_, rows) in enumerate(runs):
+            row = rows.get((map_name, n))
+            if row is None:
+                cells.append("—")
+                continue
+            won = best is not None and row["avg_step"] < best
+            wins[k] += won
+            compared[k] += best is not None
+            cells.append(f"{row['success_rate']:.2f} / {row['avg_step']:.1f}" + (STAR if won else ""))
+        lines.append("| " + " | ".join(cells) + " |")
+    summary = [f"* {label}: {wins[k]} settings below the paper's best learned" for k, (label, _) in enumerate(runs)
+               if compared[k]]
+    return "\n".join(lines + ([""] + summary if summary else [])) + "\n"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("runs", nargs="+", help="LABEL=FILE.json")
     parser.add_argument("--pibt", type=Path, help="PIBT's benchmark JSON")
+    parser.add_argument("--cards", action="store_true", help="the model cards' layout: success / avg step per cell")
     args = parser.parse_args()
     runs = []
     for spec in args.runs:
@@ -75,7 +107,7 @@ def main() -> None:
         if not sep:
             parser.error(f"expected LABEL=FILE.json, got {spec!r}")
         runs.append((label, load(Path(path))))
-    print(table(runs, load(args.pibt) if args.pibt else None), end="")
+    print((card_table if args.cards else table)(runs, load(args.pibt) if args.pibt else None), end="")
 
 
 if __name__ == "__main__":

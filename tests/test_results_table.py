@@ -7,7 +7,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
-from results_table import best_learned, table  # noqa: E402
+from results_table import best_learned, card_table, table  # noqa: E402
 
 
 def row(map_name: str, n_agents: int, success: float, avg_step: float) -> dict:
@@ -33,3 +33,16 @@ def test_maps_outside_table_ii_get_no_comparison_with_the_paper() -> None:
     assert best_learned("rooms-81-65-1", 64) is None
     assert "| — | 1.00 | 100.0 | 0.40 | 200.0 | 2.00 |" in text
     assert "paper's best learned method in" not in text
+
+
+def test_the_card_layout_has_one_success_and_step_cell_per_run_with_pibt_first() -> None:
+    best = best_learned("warehouse-10-20-10-2-1", 64)
+    assert best is not None
+    pibt = {("warehouse-10-20-10-2-1", 64): row("warehouse-10-20-10-2-1", 64, 0.52, 295.9)}
+    runs = [("sampled", {("warehouse-10-20-10-2-1", 64): row("warehouse-10-20-10-2-1", 64, 0.84, best - 10)}),
+            ("argmax", {("warehouse-10-20-10-2-1", 64): row("warehouse-10-20-10-2-1", 64, 0.0, 512.0)})]
+    lines = card_table(runs, pibt).splitlines()
+    assert lines[0] == "| map | agents | paper best learned | PIBT | sampled | argmax |"
+    assert lines[2] == f"| warehouse | 64 | {best:.1f} | 0.52 / 295.9 | 0.84 / {best - 10:.1f} **\\*** | 0.00 / 512.0 |"
+    assert lines[-2:] == ["* sampled: 1 settings below the paper's best learned",
+                          "* argmax: 0 settings below the paper's best learned"]
