@@ -33,6 +33,8 @@ for name in "${names[@]}"; do
     comm_batch512_freq2) run $name AttnCommPolicy '{"batch_size": 512, "train_freq": 2}' '{}' & ;;
     attn_batch384) run $name AttnPolicy '{"batch_size": 384}' '{}' & ;;
     comm_batch384) run $name AttnCommPolicy '{"batch_size": 384}' '{}' & ;;
+    attn_batch384_seed1) run $name AttnPolicy '{"batch_size": 384}' '{}' 1 & ;;
+    comm_batch384_seed1) run $name AttnCommPolicy '{"batch_size": 384}' '{}' 1 & ;;
     attn_samples8) run $name AttnPolicy '{"actor_samples": 8}' '{}' & ;;
     attn_samples8_seed3) run $name AttnPolicy '{"actor_samples": 8}' '{}' 3 & ;;
     comm_samples8) run $name AttnCommPolicy '{"actor_samples": 8}' '{}' & ;;
