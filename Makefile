@@ -20,11 +20,10 @@ $(STAMP): pyproject.toml
 	$(VPY) -m pip install -e '.[$(EXTRAS)]'
 	@touch $@
 
-# two workers, one core each: torch, MKL and numba's parallel kernels keep to one thread per worker; the slow learning
-# tests run first (tests/conftest.py) and the other worker steals the rest (--dist worksteal)
+# two workers, one core each: torch, MKL and numba's parallel kernels keep to one thread per worker
 test: $(STAMP)
 	@if $(VPY) -c "import xdist" 2>/dev/null; then \
-		set -x; OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 NUMBA_NUM_THREADS=1 $(VPY) -m pytest -n 2 --dist worksteal $(PYTEST_ARGS) tests; \
+		set -x; OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 NUMBA_NUM_THREADS=1 $(VPY) -m pytest -n 2 $(PYTEST_ARGS) tests; \
 	else \
 		set -x; $(VPY) -m pytest $(PYTEST_ARGS) tests; \
 	fi

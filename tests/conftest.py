@@ -54,9 +54,3 @@ def scen_dir() -> Path:
         pytest.fail(f"MovingAI scenarios missing: expected .scen files in {path} "
                     f"(unset {SCEN_PATH_ENV} to use the shipped scenarios)", pytrace=False)
     return path
-
-
-def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """The long learning tests (``@pytest.mark.slow``) first, so that with ``-n 2 --dist worksteal`` (``make test``) one
-    worker runs them while the other takes the rest; the order within each group is kept."""
-    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
