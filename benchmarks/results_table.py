@@ -32,10 +32,14 @@ def best_learned(map_name: str, n_agents: int) -> float | None:
     return min(paper[name] for name in LEARNED) if paper else None
 
 
-def table(runs: list[tuple[str, dict]], pibt: dict | None) -> str:
-    settings = sorted({key for _, rows in runs for key in rows}, key=lambda k: (k[0], k[1]))
+def ordered_settings(runs: list[tuple[str, dict]]) -> list[tuple[str, int]]:
+    """Every (map, agents) of the runs: Table II's maps in its order first, then the others by name, agents rising."""
     order = {name: i for i, name in enumerate(("random-32-32-10", "random-64-64-10", "den312d", "warehouse-10-20-10-2-1"))}
-    settings.sort(key=lambda k: (order.get(k[0], 99), k[0], k[1]))
+    return sorted({key for _, rows in runs for key in rows}, key=lambda k: (order.get(k[0], 99), k[0], k[1]))
+
+
+def table(runs: list[tuple[str, dict]], pibt: dict | None) -> str:
+    settings = ordered_settings(runs)
     header = ["map", "agents", "paper best learned"]
     if pibt:
         header += ["PIBT success", "PIBT avg step"]
@@ -68,9 +72,7 @@ def table(runs: list[tuple[str, dict]], pibt: dict | None) -> str:
 
 def card_table(runs: list[tuple[str, dict]], pibt: dict | None) -> str:
     """The model cards' layout: one ``success / avg step`` cell per run and setting (PIBT's column first)."""
-    settings = sorted({key for _, rows in runs for key in rows}, key=lambda k: (k[0], k[1]))
-    order = {name: i for i, name in enumerate(("random-32-32-10", "random-64-64-10", "den312d", "warehouse-10-20-10-2-1"))}
-    settings.sort(key=lambda k: (order.get(k[0], 99), k[0], k[1]))
+    settings = ordered_settings(runs)
     header = ["map", "agents", "paper best learned"] + (["PIBT"] if pibt else []) + [label for label, _ in runs]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     wins, compared = [0] * len(runs), [0] * len(runs)
