@@ -9,8 +9,8 @@ PIBT with LaCAM*'s swap operation; the expert's share is then the constant ``--b
 
 The training task is a fixed pool of instances (random 32 x 32 and 64 x 64 maps of density 0.1-0.2 and the
 MovingAI warehouse map, 16-64 agents, random starts and goals at every episode; ``TASK_POOL``; ``--pool`` names
-others, e.g. ``rooms``: generated maps of rooms and doorways beside the warehouse, and ``doorways``, where such maps
-hold five of the eight instances). Every
+others, e.g. ``rooms``: generated maps of rooms and doorways beside the warehouse, ``doorways``, where such maps
+hold five of the eight instances, and ``mixed``, those five beside the warehouse four times). Every
 ``--checkpoint-minutes`` the model (policy, optimisers, ``pretrain_timesteps``) is saved to ``OUT/checkpoint.zip``
 and one line is appended to ``OUT/progress.csv`` (wall-clock seconds, agent-steps, expert share, loss, accuracy,
 training success rate). Running the command again resumes from the checkpoint and continues the same schedule.
@@ -68,8 +68,18 @@ DOORWAYS_POOL: list[tuple[str | int | RoomMapSampler, float | None, int, int]] =
     *[("warehouse-10-20-10-2-1", None, 64, 512)] * 2,
     (32, 0.10, 64, 256),
 ]
+#: the doorways pool's room maps beside the warehouse's share of the rooms pool: twelve instances, five generated room
+#: maps (320 of its 752 agent rows), the warehouse four times (256 rows, about the rooms pool's share) and three
+#: random-map crowds (176 rows), so that neither the doorway crowds nor the warehouse is traded for the other
+MIXED_POOL: list[tuple[str | int | RoomMapSampler, float | None, int, int]] = [
+    *DOORWAYS_POOL[:5],
+    *[("warehouse-10-20-10-2-1", None, 64, 512)] * 4,
+    (32, 0.10, 64, 256),
+    (32, 0.20, 48, 256),
+    (64, 0.15, 64, 256),
+]
 #: the training pools by name (``--pool`` of ``rl_from_clone.py``)
-POOLS = {"crowd": TASK_POOL, "warehouse": WAREHOUSE_POOL, "rooms": ROOMS_POOL, "doorways": DOORWAYS_POOL}
+POOLS = {"crowd": TASK_POOL, "warehouse": WAREHOUSE_POOL, "rooms": ROOMS_POOL, "doorways": DOORWAYS_POOL, "mixed": MIXED_POOL}
 FIELDS = ("wall_s", "agent_steps", "beta", "loss", "accuracy", "train_success", "episodes")
 
 

@@ -115,7 +115,7 @@ def test_the_training_pools_are_named_and_a_warehouse_pool_weights_the_warehouse
     from rl_from_clone import warehouse_instances
     from warm_start import POOLS, make_env
 
-    assert set(POOLS) == {"crowd", "warehouse", "rooms", "doorways"}
+    assert set(POOLS) == {"crowd", "warehouse", "rooms", "doorways", "mixed"}
     warehouse_share = {}
     for name, pool in POOLS.items():
         venv, warehouse = make_env(0, pool=name), warehouse_instances(name)
@@ -123,11 +123,12 @@ def test_the_training_pools_are_named_and_a_warehouse_pool_weights_the_warehouse
         assert [venv.envs[index].max_episode_steps for index in warehouse] == [512] * len(warehouse)
         warehouse_share[name] = sum(pool[index][2] for index in warehouse) / venv.num_envs
     assert warehouse_share["warehouse"] > 0.5 > warehouse_share["crowd"]
+    assert warehouse_share["mixed"] > warehouse_share["doorways"] and warehouse_share["mixed"] > 0.9 * warehouse_share["rooms"]
     with pytest.raises(ValueError, match="pool 'maze'"):
         make_env(0, pool="maze")
 
 
-@pytest.mark.parametrize("pool, room_instances", [("rooms", 3), ("doorways", 5)])
+@pytest.mark.parametrize("pool, room_instances", [("rooms", 3), ("doorways", 5), ("mixed", 5)])
 def test_the_room_pools_draw_connected_room_maps_that_are_not_counted_as_the_warehouse(pool: str, room_instances: int) -> None:
     from rl_from_clone import warehouse_instances
     from warm_start import POOLS, make_env
