@@ -39,6 +39,11 @@ for name in "${names[@]}"; do
     attn_samples8_seed3) run $name AttnPolicy '{"actor_samples": 8}' '{}' 3 & ;;
     comm_samples8) run $name AttnCommPolicy '{"actor_samples": 8}' '{}' & ;;
     comm_batch512) run $name AttnCommPolicy '{"batch_size": 512}' '{}' & ;;
+    # ablations from scratch (docs/results.md, "Ablations"): one paper component changed against the defaults
+    attn_independent_critic) run $name AttnPolicy '{"policy_kwargs": {"critic_scope": "own"}}' '{}' & ;;
+    attn_no_hurl) run $name AttnPolicy '{}' '{"hurl_lambda": 1.0}' & ;;
+    attn_k1) run $name AttnPolicy '{}' '{"num_neighbors": 1}' & ;;
+    attn_expected) run $name AttnPolicy '{"actor_loss": "expected"}' '{}' & ;;
   esac
 done
 wait
