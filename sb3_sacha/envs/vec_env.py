@@ -238,7 +238,7 @@ class AgentVecEnv(VecEnv):
         position = 0
         for b in indices:
             metrics = batch.metrics(int(b))
-            episode_length, elapsed = metrics["steps"], round(now - self._episode_start[b], 6)
+            episode_length, elapsed = metrics["steps"], round(now - float(self._episode_start[b]), 6)
             time_limit = bool(truncated[b] and not terminated[b])
             for k in range(metrics["num_agents"]):
                 row = int(rows[position])
