@@ -39,7 +39,7 @@ for name in "${names[@]}"; do
     attn_samples8_seed3) run $name AttnPolicy '{"actor_samples": 8}' '{}' 3 & ;;
     comm_samples8) run $name AttnCommPolicy '{"actor_samples": 8}' '{}' & ;;
     comm_batch512) run $name AttnCommPolicy '{"batch_size": 512}' '{}' & ;;
-    # ablations from scratch (docs/results.md, "Ablations"): one paper component changed against the defaults
+    # docs/results.md, "Ablations from scratch on the reference task": one paper component changed per run
     attn_independent_critic) run $name AttnPolicy '{"policy_kwargs": {"critic_scope": "own"}}' '{}' & ;;
     attn_no_hurl) run $name AttnPolicy '{}' '{"hurl_lambda": 1.0}' & ;;
     attn_k1) run $name AttnPolicy '{}' '{"num_neighbors": 1}' & ;;
