@@ -14,36 +14,23 @@ from __future__ import annotations
 
 import argparse
 from functools import partial
+from pathlib import Path
 
 import numpy as np
 import torch as th
 
-from sb3_sacha import SACHA
 from sb3_sacha.common.curriculum import Task
-from sb3_sacha.envs import POMAPFEnv
-from sb3_sacha.envs.samplers import RandomGridSampler
+from sb3_sacha.envs.registration import make_random_pomapf
 from sb3_sacha.envs.vec_env import AgentVecEnv
-from sb3_sacha.evaluation.policies import resolve_policy
+from sb3_sacha.evaluation.policies import load_model, resolve_policy
 from sb3_sacha.evaluation.rollouts import bind_policy, rollout
 
 
-def parse_task(name: str) -> Task:
-    """``"6a_15x15"`` -> ``Task(6, 15)``; ValueError naming the bad name."""
-    agents, _, size = name.strip().partition("a_")
-    side, _, other = size.partition("x")
-    if not (agents.isdigit() and side.isdigit() and other == side):
-        raise ValueError(f"a task is written NA_SxS (e.g. 6a_15x15), got {name!r}")
-    return Task(int(agents), int(side))
-
-
 def task_env(task: Task, instances: int, seed: int) -> AgentVecEnv:
-    """``instances`` POMAPFEnvs of ``task``, seeded ``seed``, ``seed + 1``, ... (256 steps, as the curriculum)."""
-
-    def make(index: int) -> POMAPFEnv:
-        return POMAPFEnv(RandomGridSampler(task.map_size), num_agents=task.num_agents, max_episode_steps=256,
-                         seed=seed + index)
-
-    return AgentVecEnv([partial(make, index) for index in range(instances)])
+    """``instances`` environments of ``task`` built as ``CurriculumVecEnv`` builds them (256 steps), seeded ``seed``,
+    ``seed + 1``, ..."""
+    return AgentVecEnv([partial(make_random_pomapf, task.num_agents, task.map_size, None, max_episode_steps=256,
+                                seed=seed + index) for index in range(instances)])
 
 
 def success(policy: object, task: Task, instances: int, seed: int, deterministic: bool) -> float:
@@ -68,10 +55,13 @@ def main() -> None:
     if args.instances < 1:
         parser.error(f"--instances must be at least 1, got {args.instances}")
     try:
-        tasks = [parse_task(name) for name in args.tasks.split(",")] if args.tasks else []
+        tasks = [Task.from_name(name) for name in args.tasks.split(",")] if args.tasks else []
     except ValueError as error:
         parser.error(str(error))
-    model = SACHA.load(args.model, device="cpu") if args.model else None
+    try:
+        model = load_model(Path(args.model)) if args.model else None
+    except (OSError, ValueError) as error:
+        parser.error(f"--model: {error}")
     curriculum = getattr(model, "curriculum", None)
     if args.unpromoted:
         if curriculum is None:

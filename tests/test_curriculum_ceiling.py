@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 sys.path.insert(0, str(BENCHMARKS))
-from curriculum_ceiling import parse_task, success, task_env  # noqa: E402
+from curriculum_ceiling import success, task_env  # noqa: E402
 
 from sb3_sacha.common.curriculum import Task  # noqa: E402
 
@@ -22,13 +22,13 @@ from sb3_sacha.common.curriculum import Task  # noqa: E402
 @given(agents=st.integers(1, 200), size=st.integers(1, 500))
 def test_a_task_name_round_trips(agents: int, size: int) -> None:
     task = Task(agents, size)
-    assert parse_task(task.name) == task
+    assert Task.from_name(task.name) == task
 
 
 @pytest.mark.parametrize("name", ["6a_15", "6a_15x16", "a_10x10", "6_15x15", "6a_15x15x15", ""])
 def test_a_bad_task_name_is_refused_with_the_name(name: str) -> None:
     with pytest.raises(ValueError, match="NA_SxS"):
-        parse_task(name)
+        Task.from_name(name)
 
 
 def test_the_instances_are_the_same_for_every_policy_and_differ_between_instances() -> None:
@@ -41,14 +41,14 @@ def test_the_instances_are_the_same_for_every_policy_and_differ_between_instance
     assert not np.array_equal(grids[0], grids[1])
 
 
-def test_pibt_solves_an_open_map_and_a_policy_that_always_stays_solves_nothing() -> None:
+def test_pibt_solves_small_maps_and_a_policy_that_always_stays_solves_nothing() -> None:
     class Stay:
         def predict(self, obs, state=None, episode_start=None, deterministic=True):  # noqa: ANN001, ANN201
             return np.full(len(obs["slot_mask"]), 4), state
 
-    empty = Task(2, 8)
-    assert success("pibt", empty, 4, seed=0, deterministic=True) == pytest.approx(1.0, abs=0.25)
-    assert success(Stay(), empty, 4, seed=0, deterministic=True) == 0.0
+    small = Task(2, 8)
+    assert success("pibt", small, 4, seed=0, deterministic=True) == pytest.approx(1.0, abs=0.25)
+    assert success(Stay(), small, 4, seed=0, deterministic=True) == 0.0
 
 
 def test_the_command_refuses_a_bad_task_before_loading_anything(tmp_path: Path) -> None:

@@ -62,6 +62,15 @@ class Task:
         return f"{self.num_agents}a_{self.map_size}x{self.map_size}"
 
     @classmethod
+    def from_name(cls, name: str) -> Task:
+        """The inverse of :attr:`name`: ``"6a_15x15"`` -> ``Task(6, 15)``; ValueError naming a bad name."""
+        agents, _, size = name.strip().partition("a_")
+        side, _, other = size.partition("x")
+        if not (agents.isdigit() and side.isdigit() and other == side):
+            raise ValueError(f"a task is written NA_SxS (e.g. 6a_15x15), got {name!r}")
+        return cls(int(agents), int(side))
+
+    @classmethod
     def parse(cls, value: TaskLike) -> Task:
         if isinstance(value, Task):
             return value
