@@ -27,6 +27,7 @@ from sittings import SittingCallback, append_row, open_sitting, save_checkpoint,
 
 from sb3_sacha import SACHA, AgentVecEnv
 from sb3_sacha.envs import POMAPFEnv
+from sb3_sacha.envs.config import HEURISTIC_NORMS
 from sb3_sacha.envs.samplers import RandomGridSampler, RoomMapSampler
 from sb3_sacha.sacha.imitation import EXPERTS, DAggerSettings
 
@@ -83,14 +84,15 @@ POOLS = {"crowd": TASK_POOL, "warehouse": WAREHOUSE_POOL, "rooms": ROOMS_POOL, "
 FIELDS = ("wall_s", "agent_steps", "beta", "loss", "accuracy", "train_success", "episodes")
 
 
-def make_env(seed: int, hurl_lambda: float = 0.1, pool: str = "crowd") -> AgentVecEnv:
+def make_env(seed: int, hurl_lambda: float = 0.1, pool: str = "crowd", heuristic_norm: str = "relative") -> AgentVecEnv:
     """The AgentVecEnv of the pool named ``pool`` (:data:`POOLS`), seeded; ``hurl_lambda`` is Eq. 1's lambda (1: no
-    shaping)."""
+    shaping), ``heuristic_norm`` the observation's heuristic channel (docs/environment.md)."""
 
     def builder(task: tuple[str | int | RoomMapSampler, float | None, int, int]):
         source, density, agents, limit = task
         grid = RandomGridSampler(int(source), density) if density is not None else source  # type: ignore[arg-type]
-        return lambda: POMAPFEnv(grid, num_agents=agents, max_episode_steps=limit, hurl_lambda=hurl_lambda)
+        return lambda: POMAPFEnv(grid, num_agents=agents, max_episode_steps=limit, hurl_lambda=hurl_lambda,
+                                 heuristic_norm=heuristic_norm)
 
     if pool not in POOLS:
         raise ValueError(f"pool {pool!r}: expected one of {sorted(POOLS)}")
@@ -125,6 +127,8 @@ def main() -> None:
                                        "instead of a new actor; the expert's share is then the constant --beta")
     parser.add_argument("--beta", type=float, default=None, help="a constant expert's share (needed with --init)")
     parser.add_argument("--learning-rate", type=float, default=3e-4, help="Adam's rate of the actor")
+    parser.add_argument("--heuristic-norm", default="relative", choices=HEURISTIC_NORMS,
+                        help="the heuristic channel of the observation (every sitting; docs/environment.md)")
     args = parser.parse_args()
     if args.init and args.beta is None:
         parser.error("--init needs --beta: the schedule of --schedule starts from a new actor")
@@ -132,7 +136,7 @@ def main() -> None:
         init = resolve_model(args.init) if args.init else None
     except ValueError as error:
         parser.error(f"--init: {error}")
-    checkpoint, venv, model = open_sitting(args, partial(make_env, pool=args.pool))
+    checkpoint, venv, model = open_sitting(args, partial(make_env, pool=args.pool, heuristic_norm=args.heuristic_norm))
     if model is not None:
         print(f"resuming {checkpoint} at {model.pretrain_timesteps} agent-steps", flush=True)
     elif args.init:

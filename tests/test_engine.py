@@ -8,7 +8,16 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sb3_sacha.envs import GridBatch, make_instance, random_grid, sample_instance
-from sb3_sacha.envs.config import DEFAULT_VERTEX_CONFLICTS, DOWN, LEFT, RIGHT, STAY, UP, VERTEX_CONFLICT_RULES
+from sb3_sacha.envs.config import (
+    DEFAULT_VERTEX_CONFLICTS,
+    DOWN,
+    HEURISTIC_NORMS,
+    LEFT,
+    RIGHT,
+    STAY,
+    UP,
+    VERTEX_CONFLICT_RULES,
+)
 
 FREE_3x3 = np.zeros((3, 3), dtype=bool)
 
@@ -153,6 +162,7 @@ def random_batches(draw: st.DrawFn) -> tuple[GridBatch, np.random.Generator]:
         n = draw(st.integers(1, free))  # up to completely crowded maps
         instances.append(make_instance(grid, *sample_instance(grid, n, rng)))
     world = GridBatch(fov_size=draw(st.sampled_from([3, 5, 9])), num_neighbors=draw(st.integers(1, 4)),
+                      heuristic_norm=draw(st.sampled_from(HEURISTIC_NORMS)),
                       vertex_conflicts=draw(st.sampled_from(VERTEX_CONFLICT_RULES)))
     world.set_instances(instances)
     return world, rng

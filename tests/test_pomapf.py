@@ -187,6 +187,21 @@ def test_global_heuristic_channel_is_distance_over_max_distance() -> None:
     np.testing.assert_allclose(obs["fov"][0, 0, 2], window, rtol=1e-6)
 
 
+def test_relative_distance_channel_is_relative_with_each_slot_agent_distance_on_its_own_cell() -> None:
+    env, relative = observation_env()
+    _, obs = observation_env(heuristic_norm="relative_distance")
+    dist, positions = env.instance.distances, env.positions
+    for observer, slot, agent in ((0, 0, 0), (0, 1, 2), (4, 0, 4)):
+        row, col = positions[agent] - positions[observer] + 1  # the slot agent's cell in the 3 x 3 window
+        d = dist[agent][tuple(positions[agent])]
+        expected = relative["fov"][observer, slot, 2].copy()
+        assert expected[row, col] == 0.0
+        expected[row, col] = d / (d + 3 - 1)
+        np.testing.assert_allclose(obs["fov"][observer, slot, 2], expected, rtol=1e-6)
+        assert d > 0  # the cue is not the relative map's zero
+    np.testing.assert_array_equal(obs["fov"][:, :, :2], relative["fov"][:, :, :2])
+
+
 def test_relative_heuristic_does_not_depend_on_map_size() -> None:
     small = POMAPFEnv(np.zeros((5, 5), dtype=bool), np.array([[2, 2]]), np.array([[2, 4]]), fov_size=5)
     large = POMAPFEnv(np.zeros((50, 50), dtype=bool), np.array([[2, 2]]), np.array([[2, 4]]), fov_size=5)

@@ -15,8 +15,11 @@ UP, DOWN, LEFT, RIGHT, STAY = range(5)
 ACTION_DELTAS = ((-1, 0), (1, 0), (0, -1), (0, 1), (0, 0))
 N_ACTIONS = len(ACTION_NAMES)
 
-#: Normalisations of the heuristic channel (see docs/environment.md).
-HEURISTIC_NORMS = ("relative", "global")
+#: Normalisations of the heuristic channel (see docs/environment.md). ``"relative_distance"`` is ``"relative"`` with
+#: each slot agent's own cell carrying its remaining distance to its goal, squashed into [0, 1).
+HEURISTIC_NORMS = ("relative", "global", "relative_distance")
+#: The normalisations that subtract the slot agent's own value (map-size invariant).
+RELATIVE_NORMS = ("relative", "relative_distance")
 
 #: Resolutions of a vertex conflict between moving agents only (see docs/environment.md): ``"lowest_index"`` lets the
 #: lowest-index mover into the cell, as the authors' (and DHC's) environment does; ``"cancel_all"`` makes all stay.

@@ -18,6 +18,7 @@ from sb3_sacha.envs.config import (
     DEFAULT_VERTEX_CONFLICTS,
     HEURISTIC_NORMS,
     N_ACTIONS,
+    RELATIVE_NORMS,
     STAY,
     VERTEX_CONFLICT_RULES,
 )
@@ -84,7 +85,8 @@ class GridBatch:
 
     :param fov_size: side ``L`` of the square field of view (odd).
     :param num_neighbors: number ``K`` of observation slots (the agent itself and its ``K - 1`` nearest visible agents).
-    :param heuristic_norm: ``"relative"`` or ``"global"`` normalisation of the heuristic channel.
+    :param heuristic_norm: ``"relative"``, ``"global"`` or ``"relative_distance"`` normalisation of the heuristic
+        channel (docs/environment.md).
     :param vertex_conflicts: who enters a free cell that several agents move into: ``"lowest_index"`` (the agent
         with the lowest index; the others stay, as in the authors' environment) or ``"cancel_all"`` (all stay).
     """
@@ -192,7 +194,7 @@ class GridBatch:
         finite = np.isfinite(distances)
         dmax = np.where(finite, distances, 0).reshape(inst.num_agents, -1).max(axis=1)
         dmax = np.maximum(dmax, 1.0).astype(np.float32)
-        if self.heuristic_norm == "relative":
+        if self.heuristic_norm in RELATIVE_NORMS:
             scale = np.full(inst.num_agents, 1.0 / (self.fov_size - 1), dtype=np.float32)
             fill = _FAR
         else:
@@ -321,7 +323,8 @@ class GridBatch:
         fov = np.empty((len(rows), self.num_neighbors, 3, side, side), dtype=np.float32)
         neighbors = np.empty((len(rows), self.num_neighbors), dtype=np.int64)
         observe_fused(rows, self.position, self._width, self._obstacle, self._occupant, self._hmap, self._hmap_minus_cell,
-                      self._neighbor_key_base, self.heuristic_norm == "relative", fov, neighbors)
+                      self._neighbor_key_base, self.heuristic_norm in RELATIVE_NORMS,
+                      self.heuristic_norm == "relative_distance", fov, neighbors)
         return fov, neighbors
 
     def observe_numpy(self, rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -356,10 +359,13 @@ class GridBatch:
         source = np.where(neighbors >= 0, neighbors, rows[:, None])  # empty slots read the own map, zeroed below
         hmap_index = hmap_minus_cell[source][:, :, None] + window[:, None, :]  # (m, K, A)
         heuristic = self._hmap[hmap_index]
-        if self.heuristic_norm == "relative":
+        if self.heuristic_norm in RELATIVE_NORMS:
             reference = self._hmap[hmap_minus_cell[source] + self.position[source]]  # slot agent at its own cell
             heuristic -= reference[:, :, None]
             np.clip(heuristic, -1.0, 1.0, out=heuristic)
+            if self.heuristic_norm == "relative_distance":  # the own cell: d / (d + L - 1), d = reference * (L - 1)
+                own_cell = window[:, None, :] == self.position[source][:, :, None]  # (m, K, A), one cell per slot
+                heuristic[own_cell] = np.broadcast_to(reference / (reference + 1.0), reference.shape).ravel()
         fov = np.empty((m, k_slots, 3, side * side), dtype=np.float32)
         fov[:, :, 0] = obstacles[:, None, :]
         fov[:, :, 1] = occupied[:, None, :]

@@ -30,12 +30,15 @@ def _observe_fused(  # noqa: C901 - one fused loop on purpose
     hmap_minus_cell: np.ndarray,
     key_base: np.ndarray,
     relative: bool,
+    own_distance: bool,
     fov: np.ndarray,
     neighbors: np.ndarray,
 ) -> None:  # pragma: no cover - compiled
     """Fill ``fov`` (m, K, 3, L, L) and ``neighbors`` (m, K) for the agents ``rows`` (see ``GridBatch.observe``).
 
-    ``position`` holds flat cells of the padded layout, ``width`` each agent's padded row stride.
+    ``position`` holds flat cells of the padded layout, ``width`` each agent's padded row stride. ``relative``
+    subtracts each slot agent's own value and clips to [-1, 1]; ``own_distance`` (with it) then writes
+    ``r / (r + 1)`` at the slot agent's own cell, ``r`` its own value (``"relative_distance"``).
     """
     m, k_slots, _, side, _ = fov.shape
     pad = side // 2
@@ -83,6 +86,9 @@ def _observe_fused(  # noqa: C901 - one fused loop on purpose
                     if relative:
                         value = min(max(value - reference, np.float32(-1.0)), np.float32(1.0))
                     fov[ii, k, 2, dr, dc] = value
+            if own_distance:
+                offset = position[j] - corner  # the slot agent stands inside the window
+                fov[ii, k, 2, offset // width[i], offset % width[i]] = reference / (reference + np.float32(1.0))
 
 
 observe_fused = numba.njit(cache=True, nogil=True, parallel=True)(_observe_fused) if HAVE_NUMBA else None
