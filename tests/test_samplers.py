@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from sb3_sacha.envs import POMAPFEnv, RandomGridSampler, RoomMapSampler, connected_components
@@ -19,6 +19,7 @@ def test_random_grid_sampler_draws_the_named_density() -> None:
 @settings(max_examples=40, deadline=None)
 @given(rows=st.integers(6, 90), cols=st.integers(6, 90), seed=st.integers(0, 2**32 - 1),
        solid=st.floats(0.0, 0.9), clutter=st.floats(0.0, 0.2))
+@example(rows=6, cols=14, seed=6, solid=0.75, clutter=0.0)  # two rooms, both drawn solid: the last one stays open
 def test_room_map_is_one_connected_component(rows: int, cols: int, seed: int, solid: float, clutter: float) -> None:
     grid = RoomMapSampler((rows, cols), solid_rooms=solid, clutter=clutter)(np.random.default_rng(seed))
     assert grid.shape == (rows, cols) and grid.dtype == bool

@@ -57,8 +57,8 @@ class RoomMapSampler:
     The rectangle is divided recursively ("recursive division"): a region at least ``2 * min_room`` cells plus a
     wall across is cut by a wall ``wall_thickness`` cells thick, pierced by one or two doorways ``door_width`` cells
     wide, until no region can be cut. A share ``solid_rooms`` of the final rooms is then filled where that keeps the
-    free cells connected (irregular dead masses and longer corridors), ``clutter`` of the remaining free cells
-    become single obstacles, and only the largest 4-connected component stays free, so every start reaches every
+    free cells connected and one room open (irregular dead masses and longer corridors), ``clutter`` of the remaining
+    free cells become single obstacles, and only the largest 4-connected component stays free, so every start reaches every
     goal. Doorways, and the cell before and after each, are never blocked by a later wall or by the clutter.
 
     :param map_size: (rows, cols) of the map, or one side of a square map
@@ -103,13 +103,17 @@ class RoomMapSampler:
         rows, cols = self.shape
         grid, doorways = np.zeros((rows, cols), dtype=bool), np.zeros((rows, cols), dtype=bool)
         rooms = self._divide(grid, doorways, rng)
+        open_rooms = len(rooms)
         for index in rng.permutation(len(rooms)):
-            if rng.random() < self.solid_rooms:
+            fill = rng.random() < self.solid_rooms  # drawn for every room, so the draws do not depend on the outcomes
+            if fill and open_rooms > 1:  # the last open room stays: the doorways alone are no map
                 r0, c0, r1, c1 = rooms[index]
                 kept = grid[r0:r1, c0:c1].copy()
                 grid[r0:r1, c0:c1] |= ~doorways[r0:r1, c0:c1]
-                if connected_components(grid).max() != 0:  # the room was a passage (or the last one): keep it open
+                if connected_components(grid).max() != 0:  # the room was a passage: keep it open
                     grid[r0:r1, c0:c1] = kept
+                else:
+                    open_rooms -= 1
         free = np.flatnonzero(~grid & ~doorways)
         grid.flat[rng.choice(free, size=round(self.clutter * free.size), replace=False)] = True
         labels = connected_components(grid)
