@@ -365,7 +365,7 @@ class GridBatch:
             np.clip(heuristic, -1.0, 1.0, out=heuristic)
             if self.heuristic_norm == "relative_distance":  # the own cell: d / (d + L - 1), d = reference * (L - 1)
                 own_cell = window[:, None, :] == self.position[source][:, :, None]  # (m, K, A), one cell per slot
-                heuristic[own_cell] = np.broadcast_to(reference / (reference + 1.0), reference.shape).ravel()
+                heuristic[own_cell] = (reference / (reference + 1.0)).ravel()  # C order: slot by slot
         fov = np.empty((m, k_slots, 3, side * side), dtype=np.float32)
         fov[:, :, 0] = obstacles[:, None, :]
         fov[:, :, 1] = occupied[:, None, :]
