@@ -11,7 +11,7 @@ import pytest
 from sb3_sacha import SACHA, AgentVecEnv
 from sb3_sacha.cli.benchmark import main
 from sb3_sacha.envs import POMAPFEnv, load_map, load_scen, make_pomapf
-from sb3_sacha.envs.config import ACTION_DELTAS
+from sb3_sacha.envs.config import ACTION_DELTAS, HEURISTIC_NORMS
 from sb3_sacha.evaluation import aggregate, format_table, judge_paths, read_solution, runner, validate_paths
 from sb3_sacha.evaluation.policies import ActiveRowsModel
 
@@ -19,11 +19,11 @@ MAP = "random-32-32-10"
 SMALL = {"features_dim": 16, "channels": 4, "num_heads": 2}
 
 
-def tiny_model(tmp_path: Path, policy: str = "AttnPolicy", fov_size: int = 9) -> Path:
+def tiny_model(tmp_path: Path, policy: str = "AttnPolicy", fov_size: int = 9, heuristic_norm: str = "relative") -> Path:
     venv = AgentVecEnv([lambda: make_pomapf("POMAPF-v0", num_agents=3, map_size=8, density=0.1, max_episode_steps=16,
-                                            fov_size=fov_size) for _ in range(2)])
+                                            fov_size=fov_size, heuristic_norm=heuristic_norm) for _ in range(2)])
     model = SACHA(policy, venv, buffer_size=100, seed=0, policy_kwargs={"features_extractor_kwargs": SMALL})
-    path = tmp_path / f"{policy}-{fov_size}.zip"
+    path = tmp_path / f"{policy}-{fov_size}-{heuristic_norm}.zip"
     model.save(path)
     return path
 
@@ -165,6 +165,29 @@ def test_vertex_conflict_rule_reaches_the_benchmark_environments(tmp_path, maps_
     assert code == 0, err
     assert built == [rule, rule]  # one environment per scenario file
     assert json.loads(out.read_text())["config"]["vertex_conflicts"] == rule
+
+
+@pytest.mark.parametrize("norm", HEURISTIC_NORMS)
+def test_the_environments_take_the_heuristic_norm_the_model_records(tmp_path, maps_dir, scen_dir, capsys, monkeypatch,
+                                                                     norm) -> None:
+    built: list[str] = []
+
+    def recording_env(*args, **kwargs) -> POMAPFEnv:
+        env = POMAPFEnv(*args, **kwargs)
+        built.append(env.heuristic_norm)
+        return env
+
+    monkeypatch.setattr(runner, "POMAPFEnv", recording_env)
+    out = tmp_path / "out.json"
+    code, _, err = run(["--policy", str(tiny_model(tmp_path, heuristic_norm=norm)), "--maps", MAP, "--agents", "4",
+                        "--scen-files", "2", "--max-steps", "4", "--out", str(out)], maps_dir, scen_dir, capsys)
+    assert code == 0, err
+    assert built == [norm, norm]
+    assert json.loads(out.read_text())["config"]["heuristic_norm"] == norm
+    other = next(name for name in HEURISTIC_NORMS if name != norm)  # a named norm the model was not trained on
+    code, _, err = run(["--policy", str(tiny_model(tmp_path, heuristic_norm=norm)), "--maps", MAP, "--agents", "4",
+                        "--heuristic-norm", other, "--out", str(tmp_path / "other.json")], maps_dir, scen_dir, capsys)
+    assert code == 2 and f"heuristic_norm={norm!r}" in err and not (tmp_path / "other.json").exists()
 
 
 def test_workers_split_settings_and_give_the_same_results(tmp_path, maps_dir, scen_dir, capsys) -> None:

@@ -39,6 +39,17 @@ def test_planning_demo_takes_a_model_file_and_the_argmax(tmp_path, capsys) -> No
     assert "argmax" in capsys.readouterr().out
 
 
+def test_planning_demo_observes_with_the_models_heuristic_norm(tmp_path, capsys) -> None:
+    venv = AgentVecEnv([lambda: make_pomapf("POMAPF-v0", num_agents=3, map_size=8, density=0.1,
+                                            heuristic_norm="relative_distance") for _ in range(2)])
+    SACHA("AttnPolicy", venv, buffer_size=100, seed=0,
+          policy_kwargs={"features_extractor_kwargs": {"features_dim": 16, "channels": 4, "num_heads": 2}},
+          ).save(tmp_path / "m.zip")
+    table = main(["--model", str(tmp_path / "m.zip"), "--agents", "4", "--scen-files", "1", "--max-steps", "4",
+                  "--map", "random-32-32-10", "--out", str(tmp_path / "e.gif")])
+    assert set(table) == set(DEMO_POLICIES) and (tmp_path / "e.gif").exists()
+
+
 @pytest.mark.parametrize(("argv", "message"), [
     (["--model", "nonexistent"], "unknown policy 'nonexistent'"),
     (["--map", "nowhere"], "nowhere"),

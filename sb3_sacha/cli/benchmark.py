@@ -322,10 +322,11 @@ def _prepare(argv: Sequence[str] | None) -> Callable[[], int]:
     _check_outputs(args)
     if args.figure is not None:
         require_matplotlib()
-    env_settings = EnvSettings(args.fov_size, args.num_neighbors, args.heuristic_norm, args.vertex_conflicts)
     settings = plan_settings(args)
     source: PolicySource = resolve_policy(args.policy, args.shield, args.fov_size, args.num_neighbors,
                                           heuristic_norm=args.heuristic_norm)
+    args.heuristic_norm = source.settle_heuristic_norm(args.heuristic_norm)
+    env_settings = EnvSettings(args.fov_size, args.num_neighbors, args.heuristic_norm, args.vertex_conflicts)
     if args.deterministic is None:  # models sample by default, baselines break their ties by the seeded rule
         args.deterministic = execution_mode_default(source)
     identity = _run_identity(args, source)

@@ -27,7 +27,7 @@ from sb3_sacha.envs.pomapf import POMAPFEnv
 from sb3_sacha.evaluation.paper import paper_max_steps
 from sb3_sacha.evaluation.policies import PolicySource, resolve_policy
 from sb3_sacha.evaluation.rollouts import run_episode
-from sb3_sacha.evaluation.runner import Setting, check_settings, run_setting
+from sb3_sacha.evaluation.runner import EnvSettings, Setting, check_settings, run_setting
 
 __all__ = ["DEMO_POLICIES", "demo_setting", "main", "parse_args", "planning_demo"]
 
@@ -132,15 +132,18 @@ def planning_demo(args: argparse.Namespace, setting: Setting, model: PolicySourc
           f"({setting.scen_paths[0].parent}), {setting.max_steps} steps; SACHA = {args.model} ({mode})", flush=True)
     print(f"{'policy':<16} {'success':>7} {'avg step':>9} {'collisions':>11} {'s/instance':>11}   (collisions per agent-step)")
     table: dict[str, dict[str, Any]] = {}
+    norm = model.settle_heuristic_norm(None)  # the environment observes what the model was trained on
     for label, (spec, shield) in DEMO_POLICIES.items():
         source = resolve_policy(spec, shield) if spec else PolicySource(model.spec, model.kind, shield, model.model)
-        row = run_setting(setting, source, seed=args.seed, deterministic=args.deterministic or spec is not None)
+        row = run_setting(setting, source, EnvSettings(heuristic_norm=norm), seed=args.seed,
+                          deterministic=args.deterministic or spec is not None)
         table[label] = row
         print(f"{label:<16} {row['success_rate']:>7.2f} {row['avg_step']:>9.1f} {row['collisions_per_agent_step']:>11.4f} "
               f"{row['runtime_s']:>11.2f}", flush=True)
     scenario = read_scen(setting.scen_paths[0])
     n = setting.n_agents
-    env = POMAPFEnv(load_map(setting.map_path), scenario.starts[:n], scenario.goals[:n], max_episode_steps=setting.max_steps)
+    env = POMAPFEnv(load_map(setting.map_path), scenario.starts[:n], scenario.goals[:n], max_episode_steps=setting.max_steps,
+                    heuristic_norm=norm)
     episode = run_episode(model, env, seed=args.seed, deterministic=args.deterministic)
     inst = episode.instance
     kept = write_or_keep(PROG, "--out", Path(args.out),
@@ -159,7 +162,7 @@ def _prepare(argv: Sequence[str] | None) -> Callable[[], Any]:
         return functools.partial(training_demo, args)
     check_picture_format(args.out)
     setting = demo_setting(args)
-    model = resolve_policy(args.model, heuristic_norm="relative")
+    model = resolve_policy(args.model)  # the environment takes the model's recorded heuristic normalisation
     return functools.partial(planning_demo, args, setting, model)
 
 

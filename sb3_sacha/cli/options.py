@@ -224,7 +224,8 @@ def add_env_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fov-size", type=positive_int, default=9, help="field of view L, must match the model (default: 9)")
     parser.add_argument("--num-neighbors", type=positive_int, default=3,
                         help="observation slots K, must match the model (default: 3)")
-    parser.add_argument("--heuristic-norm", choices=HEURISTIC_NORMS, default="relative",
-                        help="heuristic channel normalisation of the model's training (default: relative)")
+    parser.add_argument("--heuristic-norm", choices=HEURISTIC_NORMS, default=None,
+                        help="heuristic channel normalisation, must match the model's training (default: the one the "
+                             "model records, else relative)")
     parser.add_argument("--vertex-conflicts", choices=VERTEX_CONFLICT_RULES, default=DEFAULT_VERTEX_CONFLICTS,
                         help="who enters a cell several agents move into (docs/environment.md; default: %(default)s)")

@@ -81,10 +81,11 @@ def _prepare(argv: Sequence[str] | None) -> Callable[[], int]:
     args = build_parser().parse_args(argv)
     check_picture_format(args.out)
     check_writable(args.out, "--out")
+    source = resolve_policy(args.policy, args.shield, args.fov_size, args.num_neighbors, heuristic_norm=args.heuristic_norm)
+    args.heuristic_norm = source.settle_heuristic_norm(args.heuristic_norm)
     env = _make_env(args)
     if args.fov is not None and args.fov >= env.num_agents:
         raise ValueError(f"--fov agent {args.fov} out of range for {env.num_agents} agents")
-    source = resolve_policy(args.policy, args.shield, args.fov_size, args.num_neighbors, heuristic_norm=args.heuristic_norm)
     if args.deterministic is None:
         args.deterministic = execution_mode_default(source)
     return functools.partial(_render, args, env, source)

@@ -223,6 +223,19 @@ class PolicySource:
         name = Path(self.spec).stem if self.kind == "model" else self.spec
         return f"{name}+{self.shield}" if self.shield else name
 
+    @property
+    def heuristic_norm(self) -> str | None:
+        """The heuristic normalisation a model records of its training; None for a baseline or a model without it."""
+        if self.kind != "model":
+            return None
+        self.load()
+        return getattr(self.model, "heuristic_norm", None)
+
+    def settle_heuristic_norm(self, given: str | None) -> str:
+        """The environment's heuristic normalisation: ``given`` when the user named one (:func:`resolve_policy` has
+        checked it against the model), else the model's own, else ``"relative"``."""
+        return given or self.heuristic_norm or "relative"
+
     def load(self) -> None:
         """Load the model (once per process)."""
         if self.kind == "model" and self.model is None:
