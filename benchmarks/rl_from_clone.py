@@ -45,7 +45,15 @@ from typing import Any
 
 import numpy as np
 import torch as th
-from sittings import RefillFirst, SittingCallback, append_row, open_sitting, save_checkpoint, sitting_parser
+from sittings import (
+    RefillFirst,
+    SittingCallback,
+    append_row,
+    open_sitting,
+    save_checkpoint,
+    sitting_heuristic_norm,
+    sitting_parser,
+)
 from stable_baselines3.common.callbacks import CallbackList
 from stable_baselines3.common.utils import LinearSchedule
 from torch.nn import functional as F
@@ -225,7 +233,10 @@ def main() -> None:
     args = parser.parse_args()
     check_retune(args, parser)
     run_settings(args, parser)
-    checkpoint, venv, model = open_sitting(args, partial(make_env, hurl_lambda=args.hurl_lambda, pool=args.pool))
+    norm = sitting_heuristic_norm(None, args.out, args.clone)  # the clone's observation, kept by every sitting
+    print(f"heuristic_norm {norm}", flush=True)
+    checkpoint, venv, model = open_sitting(args, partial(make_env, hurl_lambda=args.hurl_lambda, pool=args.pool,
+                                                         heuristic_norm=norm))
     print(f"pool {args.pool}: {len(POOLS[args.pool])} instances, {venv.num_envs} agent rows", flush=True)
     resuming = model is not None
     if model is not None:

@@ -119,6 +119,20 @@ def open_sitting(args: argparse.Namespace, make_env: Callable[[int], Any]) -> tu
     return checkpoint, env, SACHA.load(checkpoint, env=env) if resuming else None
 
 
+def sitting_heuristic_norm(given: str | None, out: Path, model_file: str | Path | None) -> str:
+    """The heuristic normalisation of a sitting's environment: ``given`` when named, else the one recorded by the
+    run's checkpoint (``out/checkpoint.zip``) or, on a first sitting, by ``model_file`` (the model it starts from),
+    else ``"relative"``. A given one that differs from the model's is refused when the model loads."""
+    if given is not None:
+        return given
+    source = out / "checkpoint.zip" if (out / "checkpoint.zip").exists() else model_file
+    if source is None:
+        return "relative"
+    from sb3_sacha.evaluation.policies import load_model
+
+    return getattr(load_model(Path(source)), "heuristic_norm", None) or "relative"
+
+
 def save_checkpoint(model: Any, out: Path, wall_s: float) -> Path:
     """Save ``model`` (policy, optimisers, counters, ``wall_clock_s``) to ``out/checkpoint.zip`` through a temp name."""
     model.wall_clock_s = wall_s

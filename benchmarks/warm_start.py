@@ -23,7 +23,7 @@ from functools import partial
 from pathlib import Path
 
 import numpy as np
-from sittings import SittingCallback, append_row, open_sitting, save_checkpoint, sitting_parser
+from sittings import SittingCallback, append_row, open_sitting, save_checkpoint, sitting_heuristic_norm, sitting_parser
 
 from sb3_sacha import SACHA, AgentVecEnv
 from sb3_sacha.envs import POMAPFEnv
@@ -127,8 +127,9 @@ def main() -> None:
                                        "instead of a new actor; the expert's share is then the constant --beta")
     parser.add_argument("--beta", type=float, default=None, help="a constant expert's share (needed with --init)")
     parser.add_argument("--learning-rate", type=float, default=3e-4, help="Adam's rate of the actor")
-    parser.add_argument("--heuristic-norm", default="relative", choices=HEURISTIC_NORMS,
-                        help="the heuristic channel of the observation (every sitting; docs/environment.md)")
+    parser.add_argument("--heuristic-norm", default=None, choices=HEURISTIC_NORMS,
+                        help="the heuristic channel of the observation (docs/environment.md; default: the one the "
+                             "checkpoint or --init records, relative for a new actor)")
     args = parser.parse_args()
     if args.init and args.beta is None:
         parser.error("--init needs --beta: the schedule of --schedule starts from a new actor")
@@ -136,7 +137,9 @@ def main() -> None:
         init = resolve_model(args.init) if args.init else None
     except ValueError as error:
         parser.error(f"--init: {error}")
-    checkpoint, venv, model = open_sitting(args, partial(make_env, pool=args.pool, heuristic_norm=args.heuristic_norm))
+    norm = sitting_heuristic_norm(args.heuristic_norm, args.out, init)
+    print(f"heuristic_norm {norm}", flush=True)
+    checkpoint, venv, model = open_sitting(args, partial(make_env, pool=args.pool, heuristic_norm=norm))
     if model is not None:
         print(f"resuming {checkpoint} at {model.pretrain_timesteps} agent-steps", flush=True)
     elif args.init:

@@ -181,3 +181,19 @@ def test_a_resumed_sitting_refills_the_replay_buffer_with_its_own_rows_before_an
     untouched = SACHA.load(tmp_path / "m.zip", env=model.get_env())
     untouched.learn(4, callback=RefillFirst(0), reset_num_timesteps=False)
     assert untouched._n_updates > before  # 0 rows: SB3's behaviour, a gradient step at once
+
+
+def test_a_sittings_heuristic_norm_is_the_given_one_else_the_checkpoints_else_the_starting_models(tmp_path: Path) -> None:
+    from sittings import sitting_heuristic_norm
+
+    venv = AgentVecEnv([lambda: make_pomapf("POMAPF-v0", num_agents=2, map_size=6, density=0.1, max_episode_steps=8,
+                                            heuristic_norm="relative_distance")])
+    model = SACHA("AttnPolicy", venv, buffer_size=100, seed=0, policy_kwargs={"features_extractor_kwargs": SMALL})
+    model.save(tmp_path / "m.zip")
+    out = tmp_path / "run"
+    out.mkdir()
+    assert sitting_heuristic_norm(None, out, None) == "relative"  # a new actor
+    assert sitting_heuristic_norm(None, out, tmp_path / "m.zip") == "relative_distance"  # a first sitting from a model
+    assert sitting_heuristic_norm("global", out, tmp_path / "m.zip") == "global"  # named: the load then checks it
+    small_model().save(out / "checkpoint.zip")  # a resumed sitting: its own checkpoint's (relative) wins
+    assert sitting_heuristic_norm(None, out, tmp_path / "m.zip") == "relative"
