@@ -117,7 +117,7 @@ def check_observation_space(model_space: spaces.Space, fov_size: int, num_neighb
 def check_heuristic_norm(model: Any, heuristic_norm: str, source: str) -> None:
     """ValueError when the model records the heuristic normalisation of its training and it is not ``heuristic_norm``.
 
-    A model that records none (the shipped ones) is not checked.
+    A model that records none (saved before it was recorded) is not checked.
     """
     trained = getattr(model, "heuristic_norm", None)
     if trained is not None and trained != heuristic_norm:
