@@ -89,7 +89,9 @@ def test_the_file_check_reads_the_former_keys_as_todays(old_file) -> None:
 @pytest.mark.parametrize("name", ["sacha", "sacha_c"])
 @pytest.mark.parametrize("trusted", [False, True])
 def test_the_shipped_models_load_with_todays_keys(name: str, trusted: bool) -> None:
-    venv = tiny_venv()
+    norm = SACHA.load(pretrained_path(name)).heuristic_norm
+    venv = AgentVecEnv([lambda: make_pomapf("POMAPF-v0", num_agents=3, map_size=8, density=0.1, max_episode_steps=16,
+                                            heuristic_norm=norm) for _ in range(2)])
     for env in (None, venv):
         model = SACHA.load(pretrained_path(name), env=env, trusted=trusted)
         assert set(model.observation_space.spaces) == NEW_KEYS

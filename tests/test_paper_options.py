@@ -220,7 +220,7 @@ def test_the_shipped_models_keep_their_architecture() -> None:
     for model in (sacha, sacha_c, legacy):
         extractor = model.policy.actor.extractor
         assert extractor.slot_memory == "own_slot" and extractor.attention.norm is not None
-    for model in (sacha, sacha_c):  # trained by SACHA's own loss
+    for model in (sacha, sacha_c):  # built for SACHA's own loss: a continuation with learn() runs the paper's algorithm
         assert model.policy.actor_target is not None and model.actor_loss == "counterfactual"
     assert legacy.policy.actor_target is None  # the values it was built with
 

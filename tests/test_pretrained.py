@@ -7,6 +7,7 @@ import pytest
 
 from sb3_sacha import SACHA, AgentVecEnv, load_pretrained
 from sb3_sacha.envs import make_pomapf
+from sb3_sacha.envs.config import HEURISTIC_NORMS
 from sb3_sacha.evaluation.policies import resolve_policy
 from sb3_sacha.pretrained import PRETRAINED, model_card, pretrained_path
 from sb3_sacha.sacha.policies import AttnCommPolicy, AttnPolicy
@@ -14,7 +15,10 @@ from sb3_sacha.sacha.policies import AttnCommPolicy, AttnPolicy
 
 @pytest.mark.parametrize(("name", "policy"), [("sacha", AttnPolicy), ("sacha_c", AttnCommPolicy)])
 def test_each_shipped_model_loads_plans_and_has_a_card(name: str, policy: type) -> None:
-    venv = AgentVecEnv([lambda: make_pomapf("POMAPF-v0", num_agents=3, map_size=8, density=0.1) for _ in range(2)])
+    norm = load_pretrained(name).heuristic_norm  # each records the observation it was trained on
+    assert norm in HEURISTIC_NORMS
+    venv = AgentVecEnv([lambda: make_pomapf("POMAPF-v0", num_agents=3, map_size=8, density=0.1, heuristic_norm=norm)
+                        for _ in range(2)])
     model = load_pretrained(name, env=venv)
     assert isinstance(model, SACHA) and type(model.policy) is policy
     assert pretrained_path(name).stat().st_size < 20 * 2**20
@@ -23,6 +27,7 @@ def test_each_shipped_model_loads_plans_and_has_a_card(name: str, policy: type) 
     card = model_card(name)
     for field in ("agent-steps", "wall time", "reproduce", "results"):
         assert field in card
+    assert f'heuristic_norm="{norm}"' in card  # the card names the observation the model needs
 
 
 def test_unknown_names_are_refused_with_the_known_ones() -> None:
@@ -40,8 +45,14 @@ def test_the_cli_takes_the_names_and_a_local_file_of_that_name_wins(tmp_path, mo
 
 
 def test_load_takes_an_env_with_other_row_counts_but_not_another_observation(tmp_path) -> None:
-    venv = AgentVecEnv([lambda: make_pomapf("POMAPF-v0", num_agents=5, map_size=8, density=0.1)])
+    norm = load_pretrained("sacha").heuristic_norm
+    venv = AgentVecEnv([lambda: make_pomapf("POMAPF-v0", num_agents=5, map_size=8, density=0.1, heuristic_norm=norm)])
     assert load_pretrained("sacha", env=venv).n_envs == 5
-    other = AgentVecEnv([lambda: make_pomapf("POMAPF-v0", num_agents=5, map_size=8, density=0.1, fov_size=7)])
+    other = AgentVecEnv([lambda: make_pomapf("POMAPF-v0", num_agents=5, map_size=8, density=0.1, fov_size=7,
+                                             heuristic_norm=norm)])
     with pytest.raises(ValueError, match="Observation spaces do not match"):
         load_pretrained("sacha", env=other)
+    another = next(name for name in HEURISTIC_NORMS if name != norm)
+    wrong = AgentVecEnv([lambda: make_pomapf("POMAPF-v0", num_agents=5, map_size=8, density=0.1, heuristic_norm=another)])
+    with pytest.raises(ValueError, match=f"trained with heuristic_norm='{norm}'"):
+        load_pretrained("sacha", env=wrong)
