@@ -123,14 +123,12 @@ def sitting_heuristic_norm(given: str | None, out: Path, model_file: str | Path 
     """The heuristic normalisation of a sitting's environment: ``given`` when named, else the one recorded by the
     run's checkpoint (``out/checkpoint.zip``) or, on a first sitting, by ``model_file`` (the model it starts from),
     else ``"relative"``. A given one that differs from the model's is refused when the model loads."""
-    if given is not None:
-        return given
+    from sb3_sacha.evaluation.policies import PolicySource
+
     source = out / "checkpoint.zip" if (out / "checkpoint.zip").exists() else model_file
     if source is None:
-        return "relative"
-    from sb3_sacha.evaluation.policies import load_model
-
-    return getattr(load_model(Path(source)), "heuristic_norm", None) or "relative"
+        return given or "relative"
+    return PolicySource(str(source), "model").settle_heuristic_norm(given)  # loads the model only when not given
 
 
 def save_checkpoint(model: Any, out: Path, wall_s: float) -> Path:

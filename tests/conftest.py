@@ -54,3 +54,21 @@ def scen_dir() -> Path:
         pytest.fail(f"MovingAI scenarios missing: expected .scen files in {path} "
                     f"(unset {SCEN_PATH_ENV} to use the shipped scenarios)", pytrace=False)
     return path
+
+
+@pytest.fixture
+def record_envs(monkeypatch):
+    """``record_envs(module)``: every ``POMAPFEnv`` that ``module`` builds from then on, in order (a list it fills)."""
+    from sb3_sacha.envs import POMAPFEnv
+
+    def record_in(module) -> list:
+        built: list = []
+
+        def recording_env(*args, **kwargs) -> POMAPFEnv:
+            built.append(POMAPFEnv(*args, **kwargs))
+            return built[-1]
+
+        monkeypatch.setattr(module, "POMAPFEnv", recording_env)
+        return built
+
+    return record_in

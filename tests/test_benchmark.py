@@ -149,44 +149,30 @@ def test_sacha_model_zip_runs_through_the_benchmark(tmp_path, maps_dir, scen_dir
 
 
 @pytest.mark.parametrize("rule", ["lowest_index", "cancel_all"])
-def test_vertex_conflict_rule_reaches_the_benchmark_environments(tmp_path, maps_dir, scen_dir, capsys, monkeypatch,
+def test_vertex_conflict_rule_reaches_the_benchmark_environments(tmp_path, maps_dir, scen_dir, capsys, record_envs,
                                                                  rule) -> None:
-    built: list[str] = []
-
-    def recording_env(*args, **kwargs) -> POMAPFEnv:
-        env = POMAPFEnv(*args, **kwargs)
-        built.append(env.vertex_conflicts)
-        return env
-
-    monkeypatch.setattr(runner, "POMAPFEnv", recording_env)
+    built = record_envs(runner)
     out = tmp_path / "out.json"
     code, _, err = run(["--policy", "greedy", "--maps", MAP, "--agents", "4", "--scen-files", "2", "--max-steps", "8",
                         "--vertex-conflicts", rule, "--out", str(out)], maps_dir, scen_dir, capsys)
     assert code == 0, err
-    assert built == [rule, rule]  # one environment per scenario file
+    assert [env.vertex_conflicts for env in built] == [rule, rule]  # one environment per scenario file
     assert json.loads(out.read_text())["config"]["vertex_conflicts"] == rule
 
 
 @pytest.mark.parametrize("norm", HEURISTIC_NORMS)
-def test_the_environments_take_the_heuristic_norm_the_model_records(tmp_path, maps_dir, scen_dir, capsys, monkeypatch,
+def test_the_environments_take_the_heuristic_norm_the_model_records(tmp_path, maps_dir, scen_dir, capsys, record_envs,
                                                                      norm) -> None:
-    built: list[str] = []
-
-    def recording_env(*args, **kwargs) -> POMAPFEnv:
-        env = POMAPFEnv(*args, **kwargs)
-        built.append(env.heuristic_norm)
-        return env
-
-    monkeypatch.setattr(runner, "POMAPFEnv", recording_env)
-    out = tmp_path / "out.json"
-    code, _, err = run(["--policy", str(tiny_model(tmp_path, heuristic_norm=norm)), "--maps", MAP, "--agents", "4",
+    built = record_envs(runner)
+    model, out = tiny_model(tmp_path, heuristic_norm=norm), tmp_path / "out.json"
+    code, _, err = run(["--policy", str(model), "--maps", MAP, "--agents", "4",
                         "--scen-files", "2", "--max-steps", "4", "--out", str(out)], maps_dir, scen_dir, capsys)
     assert code == 0, err
-    assert built == [norm, norm]
+    assert [env.heuristic_norm for env in built] == [norm, norm]
     assert json.loads(out.read_text())["config"]["heuristic_norm"] == norm
     other = next(name for name in HEURISTIC_NORMS if name != norm)  # a named norm the model was not trained on
-    code, _, err = run(["--policy", str(tiny_model(tmp_path, heuristic_norm=norm)), "--maps", MAP, "--agents", "4",
-                        "--heuristic-norm", other, "--out", str(tmp_path / "other.json")], maps_dir, scen_dir, capsys)
+    code, _, err = run(["--policy", str(model), "--maps", MAP, "--agents", "4", "--heuristic-norm", other,
+                        "--out", str(tmp_path / "other.json")], maps_dir, scen_dir, capsys)
     assert code == 2 and f"heuristic_norm={norm!r}" in err and not (tmp_path / "other.json").exists()
 
 

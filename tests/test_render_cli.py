@@ -77,7 +77,7 @@ def test_render_a_model(tmp_path, maps_dir) -> None:
         assert result["paths"].shape == (4, 6, 2)
 
 
-def test_render_takes_the_heuristic_norm_the_model_records(tmp_path, maps_dir, capsys, monkeypatch) -> None:
+def test_render_takes_the_heuristic_norm_the_model_records(tmp_path, maps_dir, capsys, record_envs) -> None:
     venv = AgentVecEnv([lambda: make_pomapf("POMAPF-v0", num_agents=3, map_size=8, density=0.1,
                                             heuristic_norm="relative_distance") for _ in range(2)])
     SACHA("AttnPolicy", venv, buffer_size=100, seed=0,
@@ -85,18 +85,11 @@ def test_render_takes_the_heuristic_norm_the_model_records(tmp_path, maps_dir, c
           ).save(tmp_path / "m.zip")
     from sb3_sacha.cli import render
 
-    built: list[str] = []
-
-    def recording_env(*args, **kwargs) -> POMAPFEnv:
-        env = POMAPFEnv(*args, **kwargs)
-        built.append(env.heuristic_norm)
-        return env
-
-    monkeypatch.setattr(render, "POMAPFEnv", recording_env)
+    built = record_envs(render)
     common = ["--policy", str(tmp_path / "m.zip"), "--map", str(maps_dir / f"{MAP}.map"), "--agents", "3", "--max-steps", "3"]
     code, _, err = cli([*common, "--out", str(tmp_path / "m.png")], capsys)
     assert code == 0, err
-    assert built == ["relative_distance"] and (tmp_path / "m.png").exists()
+    assert [env.heuristic_norm for env in built] == ["relative_distance"] and (tmp_path / "m.png").exists()
     code, _, err = cli([*common, "--heuristic-norm", "relative", "--out", str(tmp_path / "r.png")], capsys)
     assert code == 2 and "heuristic_norm='relative_distance'" in err and not (tmp_path / "r.png").exists()
 
