@@ -91,7 +91,9 @@ def build(args: Any, venv: Any) -> SACHA:
     """A paper-algorithm SACHA model holding the clone's actor (and a target actor copied from it)."""
     clone = SACHA.load(args.clone, env=venv)
     entropy = clone_entropy(clone, args.entropy_steps) if args.target_entropy is None else args.target_entropy
-    print(f"clone {args.clone}: {clone.pretrain_timesteps} agent-steps of warm start, entropy {entropy:.3f} nats", flush=True)
+    origin = "measured" if args.target_entropy is None else "given, not measured"
+    print(f"clone {args.clone}: {clone.pretrain_timesteps} agent-steps of warm start, target entropy {entropy:.3f} nats "
+          f"({origin})", flush=True)
     policy_kwargs = {**clone.policy_kwargs, "target_actor": True, "critic_scope": args.critic_scope}
     model = SACHA(
         type(clone.policy), venv, actor_loss=args.actor_loss, policy_kwargs=policy_kwargs, seed=args.seed,

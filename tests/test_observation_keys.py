@@ -24,9 +24,9 @@ SMALL = {"features_extractor_kwargs": {"features_dim": 16, "channels": 4, "num_h
 NEW_KEYS = {"fov", "instance_start", "neighbor_agents", "neighbor_rows", "position", "slot_mask"}
 
 
-def tiny_venv(num_envs: int = 2) -> AgentVecEnv:
-    return AgentVecEnv([lambda: make_pomapf("POMAPF-v0", num_agents=3, map_size=8, density=0.1, max_episode_steps=16)
-                        for _ in range(num_envs)])
+def tiny_venv(num_envs: int = 2, **kwargs) -> AgentVecEnv:
+    return AgentVecEnv([lambda: make_pomapf("POMAPF-v0", num_agents=3, map_size=8, density=0.1, max_episode_steps=16,
+                                            **kwargs) for _ in range(num_envs)])
 
 
 def with_former_keys(space: spaces.Dict) -> spaces.Dict:
@@ -89,9 +89,7 @@ def test_the_file_check_reads_the_former_keys_as_todays(old_file) -> None:
 @pytest.mark.parametrize("name", ["sacha", "sacha_c"])
 @pytest.mark.parametrize("trusted", [False, True])
 def test_the_shipped_models_load_with_todays_keys(name: str, trusted: bool) -> None:
-    norm = SACHA.load(pretrained_path(name)).heuristic_norm
-    venv = AgentVecEnv([lambda: make_pomapf("POMAPF-v0", num_agents=3, map_size=8, density=0.1, max_episode_steps=16,
-                                            heuristic_norm=norm) for _ in range(2)])
+    venv = tiny_venv(heuristic_norm=SACHA.load(pretrained_path(name)).heuristic_norm)
     for env in (None, venv):
         model = SACHA.load(pretrained_path(name), env=env, trusted=trusted)
         assert set(model.observation_space.spaces) == NEW_KEYS

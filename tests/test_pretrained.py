@@ -13,12 +13,17 @@ from sb3_sacha.pretrained import PRETRAINED, model_card, pretrained_path
 from sb3_sacha.sacha.policies import AttnCommPolicy, AttnPolicy
 
 
+def small_venv(num_envs: int, num_agents: int, **kwargs) -> AgentVecEnv:
+    """``num_envs`` POMAPF environments of ``num_agents`` agents on 8 x 8 maps (``kwargs`` to ``make_pomapf``)."""
+    return AgentVecEnv([lambda: make_pomapf("POMAPF-v0", num_agents=num_agents, map_size=8, density=0.1, **kwargs)
+                        for _ in range(num_envs)])
+
+
 @pytest.mark.parametrize(("name", "policy"), [("sacha", AttnPolicy), ("sacha_c", AttnCommPolicy)])
 def test_each_shipped_model_loads_plans_and_has_a_card(name: str, policy: type) -> None:
     norm = load_pretrained(name).heuristic_norm  # each records the observation it was trained on
     assert norm in HEURISTIC_NORMS
-    venv = AgentVecEnv([lambda: make_pomapf("POMAPF-v0", num_agents=3, map_size=8, density=0.1, heuristic_norm=norm)
-                        for _ in range(2)])
+    venv = small_venv(2, 3, heuristic_norm=norm)
     model = load_pretrained(name, env=venv)
     assert isinstance(model, SACHA) and type(model.policy) is policy
     assert pretrained_path(name).stat().st_size < 20 * 2**20
@@ -46,13 +51,9 @@ def test_the_cli_takes_the_names_and_a_local_file_of_that_name_wins(tmp_path, mo
 
 def test_load_takes_an_env_with_other_row_counts_but_not_another_observation(tmp_path) -> None:
     norm = load_pretrained("sacha").heuristic_norm
-    venv = AgentVecEnv([lambda: make_pomapf("POMAPF-v0", num_agents=5, map_size=8, density=0.1, heuristic_norm=norm)])
-    assert load_pretrained("sacha", env=venv).n_envs == 5
-    other = AgentVecEnv([lambda: make_pomapf("POMAPF-v0", num_agents=5, map_size=8, density=0.1, fov_size=7,
-                                             heuristic_norm=norm)])
+    assert load_pretrained("sacha", env=small_venv(1, 5, heuristic_norm=norm)).n_envs == 5
     with pytest.raises(ValueError, match="Observation spaces do not match"):
-        load_pretrained("sacha", env=other)
+        load_pretrained("sacha", env=small_venv(1, 5, fov_size=7, heuristic_norm=norm))
     another = next(name for name in HEURISTIC_NORMS if name != norm)
-    wrong = AgentVecEnv([lambda: make_pomapf("POMAPF-v0", num_agents=5, map_size=8, density=0.1, heuristic_norm=another)])
     with pytest.raises(ValueError, match=f"trained with heuristic_norm='{norm}'"):
-        load_pretrained("sacha", env=wrong)
+        load_pretrained("sacha", env=small_venv(1, 5, heuristic_norm=another))
