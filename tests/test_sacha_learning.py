@@ -18,8 +18,13 @@ def single_agent_venv(seed: int) -> AgentVecEnv:
 
 
 @pytest.mark.slow
-def test_one_agent_on_empty_maps_is_solved_with_library_defaults() -> None:
-    model = SACHA("AttnPolicy", single_agent_venv(0), seed=0).learn(6_000)
+def test_one_agent_on_empty_maps_is_solved_with_library_defaults_but_a_smaller_batch() -> None:
+    """Every setting the library's default but the batch, 128 agent rows instead of 384 (see the next test).
+
+    Measured with this test's code on a 2-core AMD EPYC (2026-12-21): 1.00 of 40 unseen episodes with seeds 0 and 1,
+    500 gradient steps, 85 s (the default batch: about 210 s).
+    """
+    model = SACHA("AttnPolicy", single_agent_venv(0), seed=0, batch_size=128).learn(6_000)
     venv = single_agent_venv(1234)  # unseen instances
     obs, state = venv.reset(), None
     starts = np.ones(venv.num_envs, dtype=bool)
@@ -39,13 +44,16 @@ def small_team_venv(instances: int, seed: int) -> AgentVecEnv:
 
 
 @pytest.mark.slow
-def test_a_small_team_learns_to_reach_its_goals_with_library_defaults() -> None:
-    """`benchmarks/learning.py --task small`: 6 instances of 2 agents on 6 x 6 maps of density 0.1, 24 steps.
+def test_a_small_team_learns_to_reach_its_goals_with_library_defaults_but_a_smaller_batch() -> None:
+    """6 instances of 2 agents on 6 x 6 maps of density 0.1, 24 steps; every setting the library's default but the
+    batch, 128 agent rows instead of 384, which makes each gradient step about three times cheaper.
 
-    Measured with `benchmarks/learning.py --task small --steps 20000 --instances 6`: deterministic 0.82 after 20k
-    agent-steps (greedy: 0.85); the untrained policy solves none.
+    Measured with this test's code on a 2-core AMD EPYC (2026-12-21): 0.74 and 0.70 of 100 unseen instances solved
+    (deterministic) after 20k agent-steps with seeds 0 and 1, 1,501 gradient steps, 249 s; the untrained policy
+    solves 0.00-0.01. With the default batch of 384: 0.82 (`benchmarks/learning.py --task small --steps 20000
+    --instances 6`), about 600-800 s. With half the gradient steps (12k agent-steps, or 12 instances) 0.43-0.48.
     """
-    model = SACHA("AttnPolicy", small_team_venv(6, 0), seed=0)
+    model = SACHA("AttnPolicy", small_team_venv(6, 0), seed=0, batch_size=128)
     untrained = np.mean([episode.env_metrics["success"] for episode in rollout(small_team_venv(100, 4321), model)])
     model.learn(20_000)
     trained = np.mean([episode.env_metrics["success"] for episode in rollout(small_team_venv(100, 4321), model)])
