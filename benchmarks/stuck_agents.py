@@ -9,6 +9,9 @@ length, the agents on their goals at its end, and for each agent left off its go
 to go and the moves it made in the episode's last ``--window`` steps. Agents a few cells from their goals that kept
 moving to the end are oscillating (a livelock), not blocked; ``--show`` prints the map around each of them
 (``A`` the agent, ``G`` its goal, ``a`` another agent, ``o`` another agent on its own goal, ``g`` another goal).
+Each line also gives how the agents spent their steps off their goals: the share spent waiting (staying put) and the
+share spent stepping back to the cell of two steps before. ``--shield`` plays the policy through a collision shield,
+as the benchmark's ``--shield`` does; the observation's heuristic channel is the model's own (as in the benchmark).
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ import numpy as np
 
 from sb3_sacha.envs.maps import MAPS_PATH_ENV, find_scen_files, resolve_data_file
 from sb3_sacha.evaluation.paper import paper_max_steps
-from sb3_sacha.evaluation.policies import resolve_policy
+from sb3_sacha.evaluation.policies import SHIELDS, resolve_policy
 from sb3_sacha.evaluation.rollouts import Episode, run_episode
 from sb3_sacha.evaluation.runner import EnvSettings, Setting, build_envs
 
@@ -46,6 +49,17 @@ def neighbourhood(episode: Episode, agent: int, margin: int = 3) -> list[str]:
     return lines
 
 
+def off_goal_habits(episode: Episode) -> tuple[float, float]:
+    """(share of the agent-steps off goal spent waiting, share spent stepping back to the cell of two steps before)."""
+    paths, goals = episode.paths, np.asarray(episode.instance.goals)
+    off = (paths[:, :-1] != goals[:, None]).any(-1)  # (n, T): off its goal before step t
+    waits = (paths[:, 1:] == paths[:, :-1]).all(-1)
+    back = np.zeros_like(waits)
+    back[:, 1:] = (paths[:, 2:] == paths[:, :-2]).all(-1) & ~waits[:, 1:]
+    steps = max(int(off.sum()), 1)
+    return float((waits & off).sum() / steps), float((back & off).sum() / steps)
+
+
 def describe(episode: Episode, window: int) -> tuple[int, int, list[tuple[int, int, int]]]:
     """(episode length, agents on their goals at the end, [(agent, distance to go, moves in the last window)])."""
     paths, instance = episode.paths, episode.instance
@@ -67,6 +81,7 @@ def main() -> None:
     parser.add_argument("--files", type=int, default=25)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--deterministic", action="store_true", help="a model takes its argmax actions")
+    parser.add_argument("--shield", choices=SHIELDS, help="play the policy through this collision shield")
     parser.add_argument("--window", type=int, default=100, help="steps at the end in which moves are counted")
     parser.add_argument("--show", action="store_true", help="print the map around every agent left off its goal")
     args = parser.parse_args()
@@ -78,15 +93,20 @@ def main() -> None:
     if not files:
         parser.error(f"no scenario files of {args.map} in {args.scen_dir or 'the shipped scenarios'}")
     setting = Setting(args.map, map_file, args.agents, tuple(files), paper_max_steps(args.map))
-    source = resolve_policy(args.policy)  # checked once, before any episode
+    try:
+        source = resolve_policy(args.policy, args.shield)  # checked once, before any episode
+    except ValueError as error:
+        parser.error(str(error))
     failed = 0
-    for path, env in zip(files, build_envs(setting, EnvSettings())):
+    for path, env in zip(files, build_envs(setting, EnvSettings(heuristic_norm=source.settle_heuristic_norm(None)))):
         episode = run_episode(source, env, seed=args.seed, deterministic=args.deterministic)
         length, on_goal, stuck = describe(episode, args.window)
+        waits, back = off_goal_habits(episode)
         failed += bool(stuck)
         detail = " ".join(f"{agent}:{distance}/{moves}" for agent, distance, moves in stuck)
-        print(f"{path.name}: {length} steps, {on_goal}/{args.agents} on goal" + (f"; off goal (agent:distance/moves) {detail}"
-                                                                                 if stuck else ""), flush=True)
+        habits = f"off-goal steps {waits:.0%} waiting, {back:.0%} stepping back"
+        print(f"{path.name}: {length} steps, {on_goal}/{args.agents} on goal, {habits}"
+              + (f"; off goal (agent:distance/moves) {detail}" if stuck else ""), flush=True)
         if args.show:
             for agent, _, _ in stuck:
                 print("\n".join(f"    {line}" for line in [f"agent {agent}:", *neighbourhood(episode, agent)]))
