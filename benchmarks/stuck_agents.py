@@ -10,7 +10,8 @@ to go and the moves it made in the episode's last ``--window`` steps. Agents a f
 moving to the end are oscillating (a livelock), not blocked; ``--show`` prints the map around each of them
 (``A`` the agent, ``G`` its goal, ``a`` another agent, ``o`` another agent on its own goal, ``g`` another goal).
 Each line also gives how the agents spent their steps off their goals: the share spent waiting (staying put) and the
-share spent stepping back to the cell of two steps before. ``--shield`` plays the policy through a collision shield,
+share spent stepping back to the cell of two steps before (waiting counts every step an agent ends where it began:
+its own choice to stay, or a move the environment cancelled). ``--shield`` plays the policy through a collision shield,
 as the benchmark's ``--shield`` does; the observation's heuristic channel is the model's own (as in the benchmark).
 """
 
