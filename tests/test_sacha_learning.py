@@ -22,7 +22,7 @@ def test_one_agent_on_empty_maps_is_solved_with_library_defaults_but_a_smaller_b
     """Every setting the library's default but the batch, 128 agent rows instead of 384 (see the next test).
 
     Measured with this test's code on a 2-core AMD EPYC (2026-12-21): 1.00 of 40 unseen episodes with seeds 0 and 1,
-    500 gradient steps, 85 s (the default batch: about 210 s).
+    500 gradient steps, 85 s (the default batch: 212 s, beside another job).
     """
     model = SACHA("AttnPolicy", single_agent_venv(0), seed=0, batch_size=128).learn(6_000)
     venv = single_agent_venv(1234)  # unseen instances
@@ -51,7 +51,8 @@ def test_a_small_team_learns_to_reach_its_goals_with_library_defaults_but_a_smal
     Measured with this test's code on a 2-core AMD EPYC (2026-12-21): 0.74 and 0.70 of 100 unseen instances solved
     (deterministic) after 20k agent-steps with seeds 0 and 1, 1,501 gradient steps, 249 s; the untrained policy
     solves 0.00-0.01. With the default batch of 384: 0.82 (`benchmarks/learning.py --task small --steps 20000
-    --instances 6`), about 600-800 s. With half the gradient steps (12k agent-steps, or 12 instances) 0.43-0.48.
+    --instances 6`, an earlier measurement), 794 s here beside another job. With half the gradient steps (12k
+    agent-steps, or 12 instances) 0.43-0.48.
     """
     model = SACHA("AttnPolicy", small_team_venv(6, 0), seed=0, batch_size=128)
     untrained = np.mean([episode.env_metrics["success"] for episode in rollout(small_team_venv(100, 4321), model)])

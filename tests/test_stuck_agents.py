@@ -28,7 +28,7 @@ def test_waits_and_steps_back_are_counted_only_off_goal() -> None:
     assert back == pytest.approx(1 / 4)
 
 
-def test_an_agent_that_never_moves_off_its_goal_waits_every_step() -> None:
+def test_an_agent_that_never_moves_while_off_its_goal_waits_every_step() -> None:
     waits, back = off_goal_habits(episode([[(2, 2)] * 5], [(3, 3)]))
     assert (waits, back) == (1.0, 0.0)
 
