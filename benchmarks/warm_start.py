@@ -130,9 +130,15 @@ def main() -> None:
     parser.add_argument("--heuristic-norm", default=None, choices=HEURISTIC_NORMS,
                         help="the heuristic channel of the observation (docs/environment.md; default: the one the "
                              "checkpoint or --init records, relative for a new actor)")
+    parser.add_argument("--reobserve", action="store_true",
+                        help="first sitting with --init: continue its actor under --heuristic-norm although it was "
+                             "trained with another observation variant of the same shape (e.g. to learn the priority "
+                             "marks of relative_distance_priority)")
     args = parser.parse_args()
     if args.init and args.beta is None:
         parser.error("--init needs --beta: the schedule of --schedule starts from a new actor")
+    if args.reobserve and not (args.init and args.heuristic_norm):
+        parser.error("--reobserve needs --init and --heuristic-norm")
     try:
         init = resolve_model(args.init) if args.init else None
     except ValueError as error:
@@ -143,7 +149,8 @@ def main() -> None:
     if model is not None:
         print(f"resuming {checkpoint} at {model.pretrain_timesteps} agent-steps", flush=True)
     elif args.init:
-        model = SACHA.load(init, env=venv)
+        relabel = {"heuristic_norm": norm} if args.reobserve else None  # the model then records the new variant
+        model = SACHA.load(init, env=venv, custom_objects=relabel)
         print(f"continuing {args.init} at {model.pretrain_timesteps} agent-steps of DAgger", flush=True)
     else:
         # the shipped models' recipe: one memory per agent (the library's default is now per slot)

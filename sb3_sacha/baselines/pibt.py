@@ -27,6 +27,7 @@ import numpy as np
 from sb3_sacha.baselines.binding import BoundPolicy, InstanceView, ScriptedPolicy
 from sb3_sacha.envs.config import ACTION_DELTAS, N_ACTIONS
 from sb3_sacha.envs.kernels import HAVE_NUMBA, numba
+from sb3_sacha.envs.priorities import initial_priorities, update_priorities
 
 __all__ = ["PIBTPolicy", "PIBTPriorities", "PIBTSwapPolicy", "PrioritisedPolicy", "cell_neighbours", "initial_priorities",
            "pibt_actions", "step_rng", "update_priorities", "usable_actions"]
@@ -329,22 +330,6 @@ def pibt_actions(
     return (by_action == target[:, None]).argmax(axis=1).astype(np.int64)
 
 
-def initial_priorities(goal_distances: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
-    """PIBT's fractional parts ``eps`` in [0, 1): farther agents (``goal_distances``, (n,)) first, ties random
-    with ``rng`` (else by agent index, lower first)."""
-    d = np.asarray(goal_distances, dtype=np.float64)
-    if d.ndim != 1 or not np.isfinite(d).all() or (d < 0).any():
-        raise ValueError(f"goal_distances must be a 1-D array of finite non-negative numbers, got {d!r}")
-    n = len(d)
-    tie = rng.random(n) if rng is not None else (n - np.arange(n)) / (n + 1.0)
-    return (d + tie) / (d.max(initial=0.0) + 1.0)
-
-
-def update_priorities(priorities: np.ndarray, base: np.ndarray, on_goal: np.ndarray) -> np.ndarray:
-    """One step of PIBT's rule: +1 for an agent off its goal, back to its fractional part ``base`` on it."""
-    return np.where(np.asarray(on_goal, dtype=bool), base, np.asarray(priorities, dtype=np.float64) + 1.0)
-
-
 @dataclass
 class _Track:
     instance: Any
@@ -407,8 +392,11 @@ class PrioritisedPolicy(BoundPolicy):
 
     def planning_inputs(self, view: InstanceView, deterministic: bool,
                         episode_start: np.ndarray | None) -> tuple[np.ndarray, np.random.Generator]:
-        """(priorities (agents,), tie-breaking generator) of the instance of ``view``."""
+        """(priorities (agents,), tie-breaking generator) of the instance of ``view``: the environment's own when its
+        agents observe them (:attr:`InstanceView.priorities`), else the policy's :class:`PIBTPriorities`."""
         priorities = self.priorities(view, episode_start, step_rng(self.seed, view, 1) if deterministic else self.rng)
+        if view.priorities is not None:
+            priorities = view.priorities
         return priorities, step_rng(self.seed, view) if deterministic else self.rng
 
 

@@ -15,11 +15,19 @@ UP, DOWN, LEFT, RIGHT, STAY = range(5)
 ACTION_DELTAS = ((-1, 0), (1, 0), (0, -1), (0, 1), (0, 0))
 N_ACTIONS = len(ACTION_NAMES)
 
-#: Normalisations of the heuristic channel (see docs/environment.md). ``"relative_distance"`` is ``"relative"`` with
-#: each slot agent's own cell carrying its remaining distance to its goal, squashed into [0, 1).
-HEURISTIC_NORMS = ("relative", "global", "relative_distance")
+#: Observation variants, named by the normalisation of the heuristic channel (see docs/environment.md).
+#: ``"relative_distance"`` is ``"relative"`` with each slot agent's own cell carrying its remaining distance to its goal,
+#: squashed into [0, 1). ``"relative_distance_priority"`` (beyond the paper) is ``"relative_distance"`` whose agents
+#: channel also tells apart the visible agents that PIBT's priority rule ranks below the observing agent.
+HEURISTIC_NORMS = ("relative", "global", "relative_distance", "relative_distance_priority")
 #: The normalisations that subtract the slot agent's own value (map-size invariant).
-RELATIVE_NORMS = ("relative", "relative_distance")
+RELATIVE_NORMS = ("relative", "relative_distance", "relative_distance_priority")
+#: The variants whose heuristic channel holds each slot agent's squashed remaining distance at its own cell.
+OWN_DISTANCE_NORMS = ("relative_distance", "relative_distance_priority")
+#: The variants whose agents channel marks priorities: 1 for the observing agent and the visible agents that rank
+#: above it by PIBT's rule (:mod:`sb3_sacha.envs.priorities`), :data:`LOWER_PRIORITY_MARK` for those that rank below.
+PRIORITY_NORMS = ("relative_distance_priority",)
+LOWER_PRIORITY_MARK = 0.5
 
 #: Resolutions of a vertex conflict between moving agents only (see docs/environment.md): ``"lowest_index"`` lets the
 #: lowest-index mover into the cell, as the authors' (and DHC's) environment does; ``"cancel_all"`` makes all stay.

@@ -17,7 +17,10 @@ from sb3_sacha.envs.config import (
     ACTION_DELTAS,
     DEFAULT_VERTEX_CONFLICTS,
     HEURISTIC_NORMS,
+    LOWER_PRIORITY_MARK,
     N_ACTIONS,
+    OWN_DISTANCE_NORMS,
+    PRIORITY_NORMS,
     RELATIVE_NORMS,
     STAY,
     VERTEX_CONFLICT_RULES,
@@ -26,6 +29,7 @@ from sb3_sacha.envs.heuristics import shortest_path_distances
 from sb3_sacha.envs.instances import validate_instance
 from sb3_sacha.envs.kernels import observe_fused
 from sb3_sacha.envs.layout import RowLayout, exclusive_cumsum
+from sb3_sacha.envs.priorities import initial_priorities, update_priorities
 
 # Value of the "relative" heuristic channel where the slot agent's goal cannot be reached (obstacles, outside).
 _BLOCKED = np.float32(1.0)
@@ -85,8 +89,8 @@ class GridBatch:
 
     :param fov_size: side ``L`` of the square field of view (odd).
     :param num_neighbors: number ``K`` of observation slots (the agent itself and its ``K - 1`` nearest visible agents).
-    :param heuristic_norm: ``"relative"``, ``"global"`` or ``"relative_distance"`` normalisation of the heuristic
-        channel (docs/environment.md).
+    :param heuristic_norm: the observation variant (:data:`~sb3_sacha.envs.config.HEURISTIC_NORMS`): ``"relative"``,
+        ``"global"``, ``"relative_distance"`` or ``"relative_distance_priority"`` (docs/environment.md).
     :param vertex_conflicts: who enters a free cell that several agents move into: ``"lowest_index"`` (the agent
         with the lowest index; the others stay, as in the authors' environment) or ``"cancel_all"`` (all stay).
     """
@@ -133,12 +137,15 @@ class GridBatch:
         if not same:  # rebuild the layout, keeping where the agents of the other instances stand
             replaced = set(indices)
             positions = self.positions()
-            kept = {b: positions[rows] for b, rows in enumerate(self.layout.slices()) if b not in replaced}
+            kept = {b: (positions[rows], self.priority[rows], self._priority_base[rows])
+                    for b, rows in enumerate(self.layout.slices()) if b not in replaced}
             for b, inst in zip(indices, instances):
                 self.instances[b] = inst
             self._build_layout()
-            for b, cells in kept.items():
+            for b, (cells, priority, base) in kept.items():
                 self._place(b, cells)
+                agents = self.layout.slice(b)
+                self.priority[agents], self._priority_base[agents] = priority, base
             return
         for b, inst in zip(indices, instances):
             self.instances[b] = inst
@@ -171,6 +178,9 @@ class GridBatch:
         self._dmax = np.empty(n, dtype=np.float32)  # largest finite distance of each agent's map (>= 1)
         self.position = np.empty(n, dtype=np.int64)
         self.goal = np.empty(n, dtype=np.int64)
+        #: (n,) PIBT's dynamic priority of every agent (:mod:`sb3_sacha.envs.priorities`; ties by agent index)
+        self.priority = np.empty(n, dtype=np.float64)
+        self._priority_base = np.empty(n, dtype=np.float64)
         # Manhattan rank of each window cell for neighbour selection, ties broken by the lower agent index.
         manhattan = np.abs(self._win_dr) + np.abs(self._win_dc)
         self._neighbor_key_base = manhattan.astype(np.int64) * (n + 1)
@@ -209,6 +219,9 @@ class GridBatch:
         self.position[agents] = self._to_cell(b, inst.starts)
         self.goal[agents] = self._to_cell(b, inst.goals)
         self._occupant[self.position[agents]] = np.arange(r0, r0 + inst.num_agents)
+        start = inst.distances[np.arange(inst.num_agents), inst.starts[:, 0], inst.starts[:, 1]]
+        self._priority_base[agents] = initial_priorities(np.where(np.isfinite(start), start, 0.0))
+        self.priority[agents] = self._priority_base[agents]
 
     def _place(self, b: int, cells: np.ndarray) -> None:
         """Move the agents of instance ``b`` to ``cells`` (row, col)."""
@@ -308,6 +321,7 @@ class GridBatch:
         occupant[current] = -1
         occupant[target] = self._rows
         self.position = target
+        self.priority = update_priorities(self.priority, self._priority_base, target == self.goal)
         return collided
 
     # ------------------------------------------------------------------ observation
@@ -324,7 +338,8 @@ class GridBatch:
         neighbors = np.empty((len(rows), self.num_neighbors), dtype=np.int64)
         observe_fused(rows, self.position, self._width, self._obstacle, self._occupant, self._hmap, self._hmap_minus_cell,
                       self._neighbor_key_base, self.heuristic_norm in RELATIVE_NORMS,
-                      self.heuristic_norm == "relative_distance", fov, neighbors)
+                      self.heuristic_norm in OWN_DISTANCE_NORMS, self.heuristic_norm in PRIORITY_NORMS, self.priority,
+                      np.float32(LOWER_PRIORITY_MARK), fov, neighbors)
         return fov, neighbors
 
     def observe_numpy(self, rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -363,12 +378,16 @@ class GridBatch:
             reference = self._hmap[hmap_minus_cell[source] + self.position[source]]  # slot agent at its own cell
             heuristic -= reference[:, :, None]
             np.clip(heuristic, -1.0, 1.0, out=heuristic)
-            if self.heuristic_norm == "relative_distance":  # the own cell: d / (d + L - 1), d = reference * (L - 1)
+            if self.heuristic_norm in OWN_DISTANCE_NORMS:  # the own cell: d / (d + L - 1), d = reference * (L - 1)
                 own_cell = window[:, None, :] == self.position[source][:, :, None]  # (m, K, A), one cell per slot
                 heuristic[own_cell] = (reference / (reference + 1.0)).ravel()  # C order: slot by slot
         fov = np.empty((m, k_slots, 3, side * side), dtype=np.float32)
         fov[:, :, 0] = obstacles[:, None, :]
-        fov[:, :, 1] = occupied[:, None, :]
+        if self.heuristic_norm in PRIORITY_NORMS:  # agents ranked below the observer, by PIBT's rule, marked lower
+            below = occupied & (self.priority[np.maximum(occupants, 0)] < self.priority[rows][:, None])
+            fov[:, :, 1] = np.where(below, LOWER_PRIORITY_MARK, occupied)[:, None, :]
+        else:
+            fov[:, :, 1] = occupied[:, None, :]
         fov[:, :, 2] = heuristic
         empty = neighbors < 0
         if empty.any():

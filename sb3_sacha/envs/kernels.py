@@ -31,6 +31,9 @@ def _observe_fused(  # noqa: C901 - one fused loop on purpose
     key_base: np.ndarray,
     relative: bool,
     own_distance: bool,
+    mark_priority: bool,
+    priority: np.ndarray,
+    lower_mark: np.float32,
     fov: np.ndarray,
     neighbors: np.ndarray,
 ) -> None:  # pragma: no cover - compiled
@@ -38,7 +41,8 @@ def _observe_fused(  # noqa: C901 - one fused loop on purpose
 
     ``position`` holds flat cells of the padded layout, ``width`` each agent's padded row stride. ``relative``
     subtracts each slot agent's own value and clips to [-1, 1]; ``own_distance`` (with it) then writes
-    ``r / (r + 1)`` at the slot agent's own cell, ``r`` its own value (``"relative_distance"``).
+    ``r / (r + 1)`` at the slot agent's own cell, ``r`` its own value (``"relative_distance"``). ``mark_priority``
+    writes ``lower_mark`` instead of 1 in the agents channel for the agents whose ``priority`` is below the observer's.
     """
     m, k_slots, _, side, _ = fov.shape
     pad = side // 2
@@ -58,6 +62,8 @@ def _observe_fused(  # noqa: C901 - one fused loop on purpose
                 fov[ii, 0, 0, dr, dc] = obstacle[cell]
                 who = occupant[cell]
                 fov[ii, 0, 1, dr, dc] = who >= 0
+                if mark_priority and who >= 0 and priority[who] < priority[i]:
+                    fov[ii, 0, 1, dr, dc] = lower_mark
                 if who >= 0 and who != i:
                     key = key_base[dr * side + dc] + who
                     slot = k_slots - 1

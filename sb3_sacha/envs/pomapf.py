@@ -70,7 +70,9 @@ class POMAPFEnv(gym.Env):
     :param hurl_lambda: lambda of HuRL reward shaping (Eq. 1); 1 turns shaping off.
     :param gamma: the discount used in the shaping term.
     :param heuristic_norm: ``"relative"`` (default, map-size invariant), ``"global"`` (distance / max distance) or
-        ``"relative_distance"`` (relative, each slot agent's own cell holding its squashed remaining distance).
+        ``"relative_distance"`` (relative, each slot agent's own cell holding its squashed remaining distance) or
+        ``"relative_distance_priority"`` (beyond the paper: ``"relative_distance"`` whose agents channel marks the
+        visible agents that PIBT's priority rule ranks below the observer; docs/environment.md).
     :param vertex_conflicts: when several agents move into the same free cell, ``"lowest_index"`` (default, the
         authors' environment) lets the lowest-index one in and the others stay; ``"cancel_all"`` makes all stay.
     :param rewards: a :class:`RewardConfig` or a dict overriding some of its constants.

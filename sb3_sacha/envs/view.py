@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sb3_sacha.envs.config import PRIORITY_NORMS
 from sb3_sacha.envs.engine import Instance
 from sb3_sacha.envs.episodes import BatchedEpisodes
 
@@ -27,6 +28,9 @@ class InstanceView:
     :param instance: the instance (grid, starts, goals, goal-distance maps); the same object for a whole episode.
     :param positions: (agents, 2) the agents' current cells (row, col).
     :param step: the step of the instance's current episode (0 right after a reset).
+    :param priorities: (agents,) the priorities the agents observe (PIBT's rule, :mod:`sb3_sacha.envs.priorities`)
+        when the environment's observation shows them (``heuristic_norm="relative_distance_priority"``), else None.
+        Planners bound to such an environment plan with them, so that what an agent sees matches how they rank it.
     """
 
     index: int
@@ -34,6 +38,7 @@ class InstanceView:
     instance: Instance
     positions: np.ndarray
     step: int
+    priorities: np.ndarray | None = None
 
     @property
     def grid(self) -> np.ndarray:
@@ -70,9 +75,11 @@ def batch_views(batch: BatchedEpisodes, indices: Sequence[int] | None = None) ->
     if not world.instances:
         raise RuntimeError("call reset() first: the environment has no instance yet")
     positions = world.positions()
+    observed = world.heuristic_norm in PRIORITY_NORMS
     indices = range(world.num_instances) if indices is None else indices
     views = []
     for b in indices:
         rows = world.layout.slice(b)
-        views.append(InstanceView(int(b), rows, world.instances[b], positions[rows], int(batch.steps[b])))
+        priorities = world.priority[rows].copy() if observed else None
+        views.append(InstanceView(int(b), rows, world.instances[b], positions[rows], int(batch.steps[b]), priorities))
     return views
