@@ -224,8 +224,10 @@ def test_named_shields_build_their_planner_and_an_unknown_name_is_refused():
     from sb3_sacha.evaluation.rollouts import bind_policy
 
     env = dead_end_env()
-    assert SHIELDS == ("pibt", "pibt_swap")
+    assert SHIELDS == ("pibt", "pibt_swap", "pibt_patient")
     assert shielded(Downhill(env), env, "pibt_swap").swap and not shielded(Downhill(env), env, "pibt").swap
+    patient = shielded(Downhill(env), env, "pibt_patient")
+    assert patient.patience == 1 and not patient.swap and shielded(Downhill(env), env, "pibt").patience is None
     with pytest.raises(ValueError, match="unknown shield 'cbs'"):
         bind_policy(Downhill(env), env, shield="cbs")
     with pytest.raises(ValueError, match="unknown shield"):
@@ -253,3 +255,65 @@ def test_model_with_action_probabilities_and_pibt_one_hot():
         ShieldedPolicy(object(), env)
     with pytest.raises(TypeError, match="POMAPFEnv or an AgentVecEnv"):
         ShieldedPolicy(FixedProbabilities(), object())
+
+
+class AlwaysStay:
+    """A policy that never moves: every agent's whole probability on stay."""
+
+    def action_probabilities(self, observation, state=None, episode_start=None):
+        n = len(observation["fov"])
+        return np.tile([0.0, 0.0, 0.0, 0.0, 1.0], (n, 1)), state
+
+
+def test_wait_counter_counts_steps_in_place_off_goal_and_restarts_with_the_episode():
+    from sb3_sacha.baselines.shield import WaitCounter
+
+    grid = np.zeros((1, 4), dtype=bool)
+    env = POMAPFEnv(grid, np.array([[0, 0], [0, 3]]), np.array([[0, 1], [0, 3]]), max_episode_steps=10)
+    env.reset()
+    counter = WaitCounter()
+    np.testing.assert_array_equal(counter(env.instance_views()[0]), [0, 0])
+    for expected in ([1, 0], [2, 0]):  # agent 1 stands on its goal: never counted
+        env.step(np.array([STAY, STAY]))
+        np.testing.assert_array_equal(counter(env.instance_views()[0]), expected)
+    np.testing.assert_array_equal(counter(env.instance_views()[0]), [2, 0])  # the same step: the same counts
+    env.step(np.array([RIGHT, STAY]))  # agent 0 moves onto its goal
+    np.testing.assert_array_equal(counter(env.instance_views()[0]), [0, 0])
+    env.reset()
+    np.testing.assert_array_equal(counter(env.instance_views()[0]), [0, 0])
+
+
+@pytest.mark.parametrize("patience", [1, 3])
+def test_patience_makes_the_shield_unstick_a_policy_that_keeps_its_agents_waiting(patience):
+    """A policy that always stays solves nothing through CS-PIBT; with ``patience`` k its agents wait k steps and
+    then follow PIBT's distance order (never colliding), so the instance is solved."""
+    grid = np.zeros((4, 4), dtype=bool)
+    make = lambda: POMAPFEnv(grid, np.array([[0, 0], [3, 3]]), np.array([[3, 3], [0, 0]]), max_episode_steps=40)  # noqa: E731
+    env = make()
+    assert run(env, ShieldedPolicy(AlwaysStay(), env, seed=0)) == (False, 0)
+    env = make()
+    obs, _ = env.reset()
+    shield = ShieldedPolicy(AlwaysStay(), env, seed=0, patience=patience)
+    for _ in range(patience):  # the policy is kept while the agents have waited fewer than k steps
+        actions, _ = shield.predict(obs)
+        np.testing.assert_array_equal(actions, [STAY, STAY])
+        obs, *_ = env.step(actions)
+    assert run_on(env, obs, shield) == (True, 0)
+
+
+def run_on(env: POMAPFEnv, obs, policy) -> tuple[bool, int]:
+    """:func:`run` from the current state of ``env`` instead of a reset."""
+    collisions = 0
+    while True:
+        actions, _ = policy.predict(obs)
+        obs, _, terminated, truncated, info = env.step(actions)
+        collisions += int(info["collisions"].sum())
+        if terminated or truncated:
+            return info["episode_metrics"]["success"], collisions
+
+
+@pytest.mark.parametrize("patience", [0, -1, 1.5, True])
+def test_bad_patience_is_refused(patience):
+    env = dead_end_env()
+    with pytest.raises(ValueError, match="patience must be a positive integer"):
+        ShieldedPolicy(AlwaysStay(), env, patience=patience)

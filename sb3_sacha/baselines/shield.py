@@ -35,7 +35,7 @@ from sb3_sacha.baselines.binding import InstanceView
 from sb3_sacha.baselines.pibt import PrioritisedPolicy, pibt_actions, usable_actions
 from sb3_sacha.envs.config import N_ACTIONS
 
-__all__ = ["ActionProbabilityModel", "Predictor", "ShieldedPolicy", "shield_actions"]
+__all__ = ["ActionProbabilityModel", "Predictor", "ShieldedPolicy", "WaitCounter", "shield_actions"]
 
 #: ``(observation, state, episode_start) -> ((rows, 5) action probabilities, next state)``
 ProbabilityFunction = Callable[[Any, Any, Any], tuple[np.ndarray, Any]]
@@ -131,6 +131,29 @@ def _probability_function(model: Any) -> ProbabilityFunction | None:
     return sacha_probability_function(model)
 
 
+class WaitCounter:
+    """For every instance, how many steps in a row each agent has stood on the same cell off its goal.
+
+    Called once per step with an :class:`InstanceView`; a new episode (another instance, or a step counter that goes
+    back) starts the counts at 0, and a repeated call at the same step returns the same counts.
+    """
+
+    def __init__(self) -> None:
+        self._last: dict[int, tuple[Any, int, np.ndarray, np.ndarray]] = {}
+
+    def __call__(self, view: InstanceView) -> np.ndarray:
+        last = self._last.get(view.index)
+        if last is None or last[0] is not view.instance or view.step < last[1]:
+            counts = np.zeros(view.num_agents, dtype=np.int64)
+        elif view.step == last[1]:
+            return last[3]
+        else:
+            still = (view.positions == last[2]).all(axis=1) & ~view.on_goal
+            counts = np.where(still, last[3] + 1, 0)
+        self._last[view.index] = (view.instance, view.step, view.positions.copy(), counts)
+        return counts
+
+
 class ShieldedPolicy(PrioritisedPolicy):
     """Any policy with SB3's ``predict``, made collision-free by CS-PIBT (:func:`shield_actions`).
 
@@ -152,13 +175,22 @@ class ShieldedPolicy(PrioritisedPolicy):
     :param env: a :class:`~sb3_sacha.envs.POMAPFEnv` or an :class:`~sb3_sacha.envs.AgentVecEnv` (wrappers are unwrapped).
     :param seed: seed of the tie breaks and of the first choices sampled with ``deterministic=False``.
     :param swap: plan with PIBT's swap operation (see :func:`shield_actions`; the shield named ``pibt_swap``).
+    :param patience: beyond CS-PIBT: an agent that has stood on the same cell off its goal for ``patience`` steps in a
+        row (:class:`WaitCounter`; a cancelled move counts) ignores the policy at the next step and takes PIBT's own
+        order, by distance to goal. None (default) never does; 1 is the shield named ``pibt_patient``. The policy
+        still leads every agent that moved; the planner unsticks the ones it keeps waiting.
     """
 
-    def __init__(self, model: Any, env: Any, seed: int | None = None, swap: bool = False) -> None:
+    def __init__(self, model: Any, env: Any, seed: int | None = None, swap: bool = False,
+                 patience: int | None = None) -> None:
         if not callable(getattr(model, "predict", None)) and not callable(getattr(model, "action_probabilities", None)):
             raise TypeError(f"ShieldedPolicy needs a model with predict(), got {type(model).__name__}")
+        if patience is not None and (isinstance(patience, bool) or not isinstance(patience, int) or patience < 1):
+            raise ValueError(f"patience must be a positive integer or None, got {patience!r}")
         self.model = model
         self.swap = bool(swap)
+        self.patience = patience
+        self.waits = WaitCounter()
         super().__init__(env, seed)
 
     def action_probabilities(
@@ -190,7 +222,13 @@ class ShieldedPolicy(PrioritisedPolicy):
 
         def plan(view: InstanceView) -> np.ndarray:
             priorities, rng = self.planning_inputs(view, deterministic, episode_start)
-            return shield_actions(view.grid, view.distances, view.positions, probs[view.rows],
+            own = probs[view.rows]
+            if self.patience is not None:  # agents kept waiting too long plan by distance, as PIBT does
+                stuck = self.waits(view) >= self.patience
+                if stuck.any():
+                    own = own.copy()
+                    own[stuck] = 0.0
+            return shield_actions(view.grid, view.distances, view.positions, own,
                                   priorities, rng=rng, sample=not deterministic, swap=self.swap)
 
         return self.each_instance(plan, views), next_state
