@@ -224,10 +224,10 @@ def test_named_shields_build_their_planner_and_an_unknown_name_is_refused():
     from sb3_sacha.evaluation.rollouts import bind_policy
 
     env = dead_end_env()
-    assert SHIELDS == ("pibt", "pibt_swap", "pibt_patient")
-    assert shielded(Downhill(env), env, "pibt_swap").swap and not shielded(Downhill(env), env, "pibt").swap
-    patient = shielded(Downhill(env), env, "pibt_patient")
-    assert patient.patience == 1 and not patient.swap and shielded(Downhill(env), env, "pibt").patience is None
+    assert SHIELDS == ("pibt", "pibt_swap", "pibt_patient", "pibt_swap_patient")
+    built = {name: shielded(Downhill(env), env, name) for name in SHIELDS}
+    assert {name: (policy.swap, policy.patience) for name, policy in built.items()} == {
+        "pibt": (False, None), "pibt_swap": (True, None), "pibt_patient": (False, 1), "pibt_swap_patient": (True, 1)}
     with pytest.raises(ValueError, match="unknown shield 'cbs'"):
         bind_policy(Downhill(env), env, shield="cbs")
     with pytest.raises(ValueError, match="unknown shield"):
@@ -317,3 +317,17 @@ def test_bad_patience_is_refused(patience):
     env = dead_end_env()
     with pytest.raises(ValueError, match="patience must be a positive integer"):
         ShieldedPolicy(AlwaysStay(), env, patience=patience)
+
+
+def test_patience_with_the_swap_operation_passes_where_patience_alone_deadlocks():
+    """An always-staying policy in the dead-end corridor: patience hands the waiting agents to PIBT's distance order,
+    which cannot let them pass each other; with the swap step as well (``pibt_swap_patient``) they always do."""
+    plain, swapped = [], []
+    for seed in range(12):
+        for swap, record in ((False, plain), (True, swapped)):
+            env = dead_end_env()
+            success, collisions = run(env, ShieldedPolicy(AlwaysStay(), env, seed=seed, swap=swap, patience=1))
+            assert collisions == 0
+            record.append(success)
+    assert all(swapped), swapped
+    assert not all(plain), "the layout must be one that patience alone fails on"

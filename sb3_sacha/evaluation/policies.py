@@ -44,10 +44,11 @@ __all__ = [
     "shielded",
 ]
 
-#: Safety layers ``--shield`` accepts: CS-PIBT, CS-PIBT planned with LaCAM*'s swap operation, and the patient CS-PIBT.
-SHIELDS = ("pibt", "pibt_swap", "pibt_patient")
-#: ``pibt_patient``: CS-PIBT in which an agent that stood still off its goal on the last step plans by distance
-#: (:class:`~sb3_sacha.baselines.shield.ShieldedPolicy`'s ``patience``; docs/baselines.md)
+#: Safety layers ``--shield`` accepts: CS-PIBT, CS-PIBT planned with LaCAM*'s swap operation, the patient CS-PIBT,
+#: and the patient one planned with the swap operation.
+SHIELDS = ("pibt", "pibt_swap", "pibt_patient", "pibt_swap_patient")
+#: ``pibt_patient`` and ``pibt_swap_patient``: an agent that stood still off its goal on the last step plans by
+#: distance (:class:`~sb3_sacha.baselines.shield.ShieldedPolicy`'s ``patience``; docs/baselines.md)
 PATIENT_SHIELD_PATIENCE = 1
 
 
@@ -60,8 +61,8 @@ def check_shield(shield: str | None) -> None:
 def shielded(policy: Any, env: Any, shield: str, seed: int | None = None) -> ShieldedPolicy:
     """``policy`` made collision-free by the shield named ``shield`` (:data:`SHIELDS`) on ``env``."""
     check_shield(shield)
-    patience = PATIENT_SHIELD_PATIENCE if shield == "pibt_patient" else None
-    return ShieldedPolicy(policy, env, seed=seed, swap=shield == "pibt_swap", patience=patience)
+    patience = PATIENT_SHIELD_PATIENCE if shield in ("pibt_patient", "pibt_swap_patient") else None
+    return ShieldedPolicy(policy, env, seed=seed, swap=shield in ("pibt_swap", "pibt_swap_patient"), patience=patience)
 
 
 def baseline_names() -> tuple[str, ...]:
