@@ -394,9 +394,10 @@ class PrioritisedPolicy(BoundPolicy):
                         episode_start: np.ndarray | None) -> tuple[np.ndarray, np.random.Generator]:
         """(priorities (agents,), tie-breaking generator) of the instance of ``view``: the environment's own when its
         agents observe them (:attr:`InstanceView.priorities`), else the policy's :class:`PIBTPriorities`."""
-        priorities = self.priorities(view, episode_start, step_rng(self.seed, view, 1) if deterministic else self.rng)
         if view.priorities is not None:
             priorities = view.priorities
+        else:
+            priorities = self.priorities(view, episode_start, step_rng(self.seed, view, 1) if deterministic else self.rng)
         return priorities, step_rng(self.seed, view) if deterministic else self.rng
 
 

@@ -29,6 +29,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "SHIELDS",
+    "SHIELD_SETTINGS",
     "ActiveRowsModel",
     "PolicySource",
     "Predictor",
@@ -44,12 +45,17 @@ __all__ = [
     "shielded",
 ]
 
-#: Safety layers ``--shield`` accepts: CS-PIBT, CS-PIBT planned with LaCAM*'s swap operation, the patient CS-PIBT,
-#: and the patient one planned with the swap operation.
-SHIELDS = ("pibt", "pibt_swap", "pibt_patient", "pibt_swap_patient")
-#: ``pibt_patient`` and ``pibt_swap_patient``: an agent that stood still off its goal on the last step plans by
-#: distance (:class:`~sb3_sacha.baselines.shield.ShieldedPolicy`'s ``patience``; docs/baselines.md)
-PATIENT_SHIELD_PATIENCE = 1
+#: Safety layers ``--shield`` accepts, by name: ``(swap, patience)`` of their
+#: :class:`~sb3_sacha.baselines.shield.ShieldedPolicy`. CS-PIBT; CS-PIBT planned with LaCAM*'s swap operation; the patient
+#: CS-PIBT, in which an agent that stood still off its goal on the last step plans by distance (docs/baselines.md); and
+#: the patient one planned with the swap operation.
+SHIELD_SETTINGS: dict[str, tuple[bool, int | None]] = {
+    "pibt": (False, None),
+    "pibt_swap": (True, None),
+    "pibt_patient": (False, 1),
+    "pibt_swap_patient": (True, 1),
+}
+SHIELDS = tuple(SHIELD_SETTINGS)
 
 
 def check_shield(shield: str | None) -> None:
@@ -61,8 +67,8 @@ def check_shield(shield: str | None) -> None:
 def shielded(policy: Any, env: Any, shield: str, seed: int | None = None) -> ShieldedPolicy:
     """``policy`` made collision-free by the shield named ``shield`` (:data:`SHIELDS`) on ``env``."""
     check_shield(shield)
-    patience = PATIENT_SHIELD_PATIENCE if shield in ("pibt_patient", "pibt_swap_patient") else None
-    return ShieldedPolicy(policy, env, seed=seed, swap=shield in ("pibt_swap", "pibt_swap_patient"), patience=patience)
+    swap, patience = SHIELD_SETTINGS[shield]
+    return ShieldedPolicy(policy, env, seed=seed, swap=swap, patience=patience)
 
 
 def baseline_names() -> tuple[str, ...]:
