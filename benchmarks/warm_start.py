@@ -29,7 +29,7 @@ from sb3_sacha import SACHA, AgentVecEnv
 from sb3_sacha.envs import POMAPFEnv
 from sb3_sacha.envs.config import HEURISTIC_NORMS
 from sb3_sacha.envs.samplers import RandomGridSampler, RoomMapSampler
-from sb3_sacha.sacha.imitation import EXPERTS, DAggerSettings
+from sb3_sacha.sacha.imitation import EXPERTS, LABEL_RULES, DAggerSettings
 
 #: (map, density or None for a MovingAI map, agents, step limit) of every instance of the training pool
 TASK_POOL: list[tuple[str | int, float | None, int, int]] = [
@@ -117,6 +117,8 @@ class Progress(SittingCallback):
         }
         save_checkpoint(self.model, self.out, row["wall_s"])
         append_row(self.out / "progress.csv", FIELDS, row)
+        if history.get("widened"):  # --labels outcome_equivalent: the rows given more than one right action
+            print(f"wall_s={row['wall_s']:.0f} rows with a widened label {np.mean(history['widened'][-400:]):.4f}", flush=True)
 
 def main() -> None:
     parser = sitting_parser(__doc__)
@@ -134,6 +136,9 @@ def main() -> None:
                         help="first sitting with --init: continue its actor under --heuristic-norm although it was "
                              "trained with another observation variant of the same shape (e.g. to learn the priority "
                              "marks of relative_distance_priority)")
+    parser.add_argument("--labels", default="expert", choices=LABEL_RULES,
+                        help="a row's label: the expert's action, or every action with the same outcome "
+                             "(outcome_equivalent: an agent kept behind a kept agent may push towards its goal)")
     args = parser.parse_args()
     if args.init and args.beta is None:
         parser.error("--init needs --beta: the schedule of --schedule starts from a new actor")
@@ -160,10 +165,12 @@ def main() -> None:
     deadline = time.time() + args.hours * 3600
     progress = Progress(args.out, args.checkpoint_minutes * 60, deadline, wall_offset)
     if args.beta is not None:
-        settings = DAggerSettings(batch_size=720, beta_start=args.beta, beta_end=args.beta, learning_rate=args.learning_rate)
+        settings = DAggerSettings(batch_size=720, beta_start=args.beta, beta_end=args.beta, learning_rate=args.learning_rate,
+                                  labels=args.labels)
         schedule = None
     else:
-        settings, schedule = DAggerSettings(batch_size=720, learning_rate=args.learning_rate), args.schedule
+        settings = DAggerSettings(batch_size=720, learning_rate=args.learning_rate, labels=args.labels)
+        schedule = args.schedule
     model.pretrain(10**12, expert=args.expert, settings=settings, callback=progress, schedule_timesteps=schedule,
                    log_interval=10**9)
 

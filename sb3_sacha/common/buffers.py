@@ -198,11 +198,15 @@ class MultiAgentReplayBuffer(BaseBuffer):
 
     def sample(self, batch_size: int, env: Any = None) -> MultiAgentReplaySamples:  # type: ignore[override]
         """Sample ``max(1, batch_size // rows)`` vector steps and return all their rows."""
+        return self._get_samples(self.sample_steps(batch_size))
+
+    def sample_steps(self, batch_size: int) -> np.ndarray:
+        """The buffer indices of ``max(1, batch_size // rows)`` vector steps drawn uniformly (what :meth:`sample` reads),
+        for a caller that keeps more per step than the buffer does (``buffer._get_samples(steps)`` then reads them)."""
         upper = self.buffer_size if self.full else self.pos
         if upper == 0:
             raise RuntimeError("the replay buffer is empty")
-        steps = np.random.randint(0, upper, size=max(1, batch_size // self.n_envs))
-        return self._get_samples(steps)
+        return np.random.randint(0, upper, size=max(1, batch_size // self.n_envs))
 
     def _get_samples(self, steps: np.ndarray, env: Any = None) -> MultiAgentReplaySamples:  # type: ignore[override]
         obs = self.observations.read(steps, self.device)

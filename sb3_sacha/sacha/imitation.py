@@ -6,10 +6,18 @@ environment) labels every agent row; each row then executes the expert's action 
 the learner's own action otherwise, ``beta`` annealed linearly from ``beta_start`` to ``beta_end``. Labels are
 always the expert's. The labelled steps are aggregated in a :class:`~sb3_sacha.common.buffers.MultiAgentReplayBuffer`
 (whole vector steps with the learner's hidden state), from which ``gradient_steps`` minibatches are drawn per step.
+
+``DAggerSettings(labels="outcome_equivalent")`` widens a label to every action with the same outcome under the
+environment's collision rules (:func:`outcome_equivalent_masks`): an agent off its goal that the expert keeps in place
+behind an agent the expert also keeps in place may as well push towards its goal into that agent's cell, since the
+environment cancels the move. The loss is then the log of the probability of the whole set
+(:func:`set_cloning_loss`), so the actor is free to learn "follow the agent ahead": the one action right whether the
+agent ahead moves away (the expert moves the follower) or stays (the expert keeps it).
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING, Any, Protocol, cast
 
@@ -20,15 +28,20 @@ from torch.nn import functional as F
 
 from sb3_sacha.common.buffers import MultiAgentReplayBuffer
 from sb3_sacha.common.validation import check_choice, check_positive_int
+from sb3_sacha.envs.config import ACTION_DELTAS, N_ACTIONS, STAY
+from sb3_sacha.envs.view import InstanceView
 
 if TYPE_CHECKING:
     from sb3_sacha.sacha.sacha import SACHA
 
-__all__ = ["EXPERTS", "DAggerSettings", "Expert", "behaviour_clone", "make_expert"]
+__all__ = ["EXPERTS", "LABEL_RULES", "DAggerSettings", "Expert", "behaviour_clone", "make_expert", "outcome_equivalent_masks",
+           "set_cloning_loss"]
 
 #: the named experts ``SACHA.pretrain`` accepts
 EXPERTS = ("pibt", "pibt_swap", "greedy")
 LEARNER_ACTIONS = ("sample", "argmax")
+#: what a row's label is: the expert's action, or every action with the same outcome (:func:`outcome_equivalent_masks`)
+LABEL_RULES = ("expert", "outcome_equivalent")
 #: the ``pretrain/`` logger keys average the last LOG_WINDOW values
 LOG_WINDOW = 200
 
@@ -76,6 +89,8 @@ class DAggerSettings:
     :param buffer_size: capacity of the aggregated dataset in agent rows (oldest steps are overwritten).
     :param learning_rate: Adam learning rate of the actor during the warm start.
     :param learner_actions: how the learner acts on the rows the expert does not drive: ``"sample"`` or ``"argmax"``.
+    :param labels: ``"expert"`` (the expert's action, cross-entropy) or ``"outcome_equivalent"`` (every action with the
+        same outcome, :func:`outcome_equivalent_masks`, and :func:`set_cloning_loss`); beyond the paper either way.
     """
 
     beta_start: float = 1.0
@@ -85,6 +100,7 @@ class DAggerSettings:
     buffer_size: int = 500_000
     learning_rate: float = 3e-4
     learner_actions: str = "sample"
+    labels: str = "expert"
 
     def __post_init__(self) -> None:
         _fraction("beta_start", self.beta_start)
@@ -95,6 +111,7 @@ class DAggerSettings:
         if not float(self.learning_rate) > 0.0 or not np.isfinite(self.learning_rate):
             raise ValueError(f"learning_rate must be a positive number, got {self.learning_rate!r}")
         check_choice("learner_actions", self.learner_actions, LEARNER_ACTIONS)
+        check_choice("labels", self.labels, LABEL_RULES)
 
     def beta(self, progress: float) -> float:
         """The expert's share at ``progress`` in [0, 1] of the schedule."""
@@ -107,6 +124,58 @@ def cloning_loss(logits: th.Tensor, labels: th.Tensor) -> tuple[th.Tensor, float
     loss = F.cross_entropy(logits, labels)
     accuracy = float((logits.detach().argmax(dim=-1) == labels).float().mean().item())
     return loss, accuracy
+
+
+def set_cloning_loss(logits: th.Tensor, masks: th.Tensor) -> tuple[th.Tensor, float]:
+    """Minus the log of the probability the actor's logits (B, 5) give the set of right actions of each row, and the
+    share of rows whose argmax is in its set; ``masks`` (B,) holds each set as bits (action k: ``1 << k``, none empty).
+    With one action per set it is :func:`cloning_loss`."""
+    members = (masks.long()[:, None] >> th.arange(N_ACTIONS, device=logits.device)) & 1
+    if not bool(members.any(dim=1).all()):
+        raise ValueError("every row needs at least one right action")
+    log_probs = F.log_softmax(logits, dim=-1)
+    loss = -th.logsumexp(log_probs.masked_fill(members == 0, -th.inf), dim=-1).mean()
+    best = logits.detach().argmax(dim=-1, keepdim=True)
+    accuracy = float(members.gather(1, best).float().mean().item())
+    return loss, accuracy
+
+
+def outcome_equivalent_masks(views: Sequence[InstanceView], labels: np.ndarray) -> np.ndarray:
+    """(rows,) uint8 bit sets: each row's label (``1 << label``) and the actions with the same outcome.
+
+    The widening (the only one): an agent off its goal whose label is to stay may also move towards its goal (to a
+    cell closer to it) into the cell of an agent whose label is to stay too. Under the environment's rules a move
+    into a cell whose agent stays is cancelled (docs/environment.md, either ``vertex_conflicts`` rule), and the
+    cancelled agent blocks only agents that would enter its own cell, which nobody does when it stays; so the joint
+    outcome is the expert's. Moves away from the goal and moves of agents on their goals are never added: if the
+    agent ahead does move at execution, the push becomes a real move, which must be one the agent wants.
+
+    :param views: the instances' states the labels were computed for (:meth:`AgentVecEnv.instance_views`).
+    :param labels: (rows,) the expert's actions of all rows.
+    """
+    labels = np.asarray(labels, dtype=np.int64).reshape(-1)
+    masks = (1 << labels).astype(np.uint8)
+    deltas = np.asarray(ACTION_DELTAS[:STAY])
+    for view in views:
+        own, positions = labels[view.rows], np.asarray(view.positions)
+        stays = own == STAY
+        candidates = np.flatnonzero(stays & ~view.on_goal)
+        if not candidates.size:
+            continue
+        grid = np.asarray(view.grid)
+        kept = np.zeros(grid.shape, dtype=bool)
+        kept[positions[stays, 0], positions[stays, 1]] = True
+        distances = np.asarray(view.distances)
+        here = positions[candidates]
+        distance_here = distances[candidates, here[:, 0], here[:, 1]]
+        for action, delta in enumerate(deltas):
+            target = here + delta
+            inside = ((target >= 0) & (target < grid.shape)).all(axis=1)
+            row, col = np.where(inside, target[:, 0], 0), np.where(inside, target[:, 1], 0)
+            closer = distances[candidates, row, col] < distance_here
+            widen = inside & kept[row, col] & closer
+            masks[view.rows.start + candidates[widen]] |= np.uint8(1 << action)
+    return masks
 
 
 class _Cloner:
@@ -127,6 +196,13 @@ class _Cloner:
         self.optimizer = model.actor.optimizer
         self.rng = np.random.default_rng(model.seed)
         self.rows = env.num_envs
+        # the label sets of the buffer's steps, at the same indices (one bit per right action)
+        self.masks: np.ndarray | None = None
+        if settings.labels == "outcome_equivalent":
+            from sb3_sacha.baselines.binding import unwrap_env
+
+            self.state = unwrap_env(env, "outcome-equivalent labels")  # whose instance views the sets are computed from
+            self.masks = np.zeros((self.buffer.buffer_size, self.rows), dtype=np.uint8)
 
     def run(self, callback: BaseCallback | None) -> None:
         model, settings = self.model, self.settings
@@ -135,7 +211,7 @@ class _Cloner:
         obs = self.env.reset()
         hidden = np.zeros((self.rows, self.policy.hidden_size), dtype=np.float32)
         episode_start = np.ones(self.rows, dtype=bool)
-        history: dict[str, list[float]] = {"loss": [], "accuracy": [], "success": []}
+        history: dict[str, list[float]] = {"loss": [], "accuracy": [], "success": [], "widened": []}
         if callback is not None:
             callback.on_training_start(locals(), globals())
         end = model.pretrain_timesteps + self.total_timesteps
@@ -143,6 +219,10 @@ class _Cloner:
             beta = settings.beta(model.pretrain_timesteps / max(model.pretrain_total, 1))
             labels, _ = self.expert.predict(obs, None, episode_start, deterministic=True)
             labels = np.asarray(labels, dtype=np.int64).reshape(-1)
+            if self.masks is not None:  # from the state the labels are for, before the step
+                masks = outcome_equivalent_masks(self.state.instance_views(), labels)
+                self.masks[self.buffer.pos] = masks
+                history["widened"].append(float((masks != (1 << labels)).mean()))
             own, next_hidden = self.policy.predict(cast("dict[str, np.ndarray]", obs), hidden,
                                                    deterministic=settings.learner_actions == "argmax")
             actions = np.where(self.rng.random(self.rows) < beta, labels, own)
@@ -170,10 +250,15 @@ class _Cloner:
 
     def _gradient_step(self) -> tuple[float, float]:
         self.policy.set_training_mode(True)
-        data = self.buffer.sample(self.settings.batch_size)
+        steps = self.buffer.sample_steps(self.settings.batch_size)
+        data = self.buffer._get_samples(steps)
         hidden = data.hidden if self.policy.hidden_size else None
         logits, _ = self.model.actor(data.observations, hidden)
-        loss, accuracy = cloning_loss(logits, data.actions)
+        if self.masks is None:
+            loss, accuracy = cloning_loss(logits, data.actions)
+        else:
+            masks = th.as_tensor(self.masks[steps].reshape(-1), device=logits.device)
+            loss, accuracy = set_cloning_loss(logits, masks)
         self.optimizer.zero_grad()
         loss.backward()
         self.optimizer.step()
@@ -187,7 +272,7 @@ class _Cloner:
             return
         logger.record("pretrain/beta", beta)
         logger.record("pretrain/timesteps", self.model.pretrain_timesteps)
-        for key in ("loss", "accuracy", "success"):
+        for key in ("loss", "accuracy", "success", "widened"):  # widened: the share of rows given a set of labels
             if history[key]:
                 del history[key][:-LOG_WINDOW]
                 logger.record(f"pretrain/{key}", float(np.mean(history[key])))
