@@ -224,10 +224,11 @@ def test_named_shields_build_their_planner_and_an_unknown_name_is_refused():
     from sb3_sacha.evaluation.rollouts import bind_policy
 
     env = dead_end_env()
-    assert SHIELDS == ("pibt", "pibt_swap", "pibt_patient", "pibt_swap_patient")
+    assert SHIELDS == ("pibt", "pibt_swap", "pibt_patient", "pibt_swap_patient", "pibt_eager", "pibt_swap_patient_eager")
     built = {name: shielded(Downhill(env), env, name) for name in SHIELDS}
-    assert {name: (policy.swap, policy.patience) for name, policy in built.items()} == {
-        "pibt": (False, None), "pibt_swap": (True, None), "pibt_patient": (False, 1), "pibt_swap_patient": (True, 1)}
+    assert {name: (policy.swap, policy.patience, policy.eager) for name, policy in built.items()} == {
+        "pibt": (False, None, False), "pibt_swap": (True, None, False), "pibt_patient": (False, 1, False),
+        "pibt_swap_patient": (True, 1, False), "pibt_eager": (False, None, True), "pibt_swap_patient_eager": (True, 1, True)}
     with pytest.raises(ValueError, match="unknown shield 'cbs'"):
         bind_policy(Downhill(env), env, shield="cbs")
     with pytest.raises(ValueError, match="unknown shield"):
@@ -331,3 +332,36 @@ def test_patience_with_the_swap_operation_passes_where_patience_alone_deadlocks(
             record.append(success)
     assert all(swapped), swapped
     assert not all(plain), "the layout must be one that patience alone fails on"
+
+
+class StayOrLeft:
+    """Every agent prefers to stay (0.7), then to go left (0.3)."""
+
+    def action_probabilities(self, observation, state=None, episode_start=None):
+        n = len(observation["fov"])
+        return np.tile([0.0, 0.0, 0.3, 0.0, 0.7], (n, 1)), state
+
+
+def test_the_eager_shield_lets_no_agent_wait_off_its_goal_by_the_policys_choice():
+    """CS-PIBT keeps a policy that always stays; the eager shield drops the stay of agents off their goals, so they
+    move (by PIBT's distance order when the policy ranks no move) and the instance is solved."""
+    grid = np.zeros((4, 4), dtype=bool)
+    make = lambda: POMAPFEnv(grid, np.array([[0, 0], [3, 3]]), np.array([[3, 3], [0, 0]]), max_episode_steps=40)  # noqa: E731
+    env = make()
+    assert run(env, ShieldedPolicy(AlwaysStay(), env, seed=0)) == (False, 0)
+    env = make()
+    assert run(env, ShieldedPolicy(AlwaysStay(), env, seed=0, eager=True)) == (True, 0)
+
+
+def test_the_eager_shield_keeps_the_policys_order_of_moves_and_the_stay_of_agents_on_their_goals():
+    # agent 0 travels right to (0, 3); agent 1 stands on its goal (2, 2)
+    grid = np.zeros((3, 4), dtype=bool)
+    env = POMAPFEnv(grid, np.array([[0, 1], [2, 2]]), np.array([[0, 3], [2, 2]]), max_episode_steps=10)
+    obs, _ = env.reset()
+    actions, _ = ShieldedPolicy(StayOrLeft(), env, seed=0, eager=True).predict(obs, deterministic=True)
+    np.testing.assert_array_equal(actions, [LEFT, STAY])  # the policy's next choice, away from the goal; agent 1 stays
+    actions, _ = ShieldedPolicy(StayOrLeft(), env, seed=0).predict(obs, deterministic=True)
+    np.testing.assert_array_equal(actions, [STAY, STAY])
+    for seed in range(5):  # sampled, agent 0 can only draw its one move left (agent 1 draws from its own 0.3 / 0.7)
+        actions, _ = ShieldedPolicy(StayOrLeft(), env, seed=seed, eager=True).predict(obs, deterministic=False)
+        assert actions[0] == LEFT

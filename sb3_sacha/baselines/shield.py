@@ -33,7 +33,7 @@ import numpy as np
 
 from sb3_sacha.baselines.binding import InstanceView
 from sb3_sacha.baselines.pibt import PrioritisedPolicy, pibt_actions, usable_actions
-from sb3_sacha.envs.config import N_ACTIONS
+from sb3_sacha.envs.config import N_ACTIONS, STAY
 
 __all__ = ["ActionProbabilityModel", "Predictor", "ShieldedPolicy", "WaitCounter", "shield_actions"]
 
@@ -179,10 +179,13 @@ class ShieldedPolicy(PrioritisedPolicy):
         row (:class:`WaitCounter`; a cancelled move counts) ignores the policy at the next step and takes PIBT's own
         order, by distance to goal. None (default) never does; 1 is the shield named ``pibt_patient``. The policy
         still leads every agent that moved; the planner unsticks the ones it keeps waiting.
+    :param eager: beyond CS-PIBT: the policy's probability of staying is dropped for every agent off its goal, so
+        that it waits only when no move is left to it (the planner's choice, as PIBT itself never waits by choice);
+        the policy still orders its moves. False (default) keeps CS-PIBT's order; the shields named ``*_eager``.
     """
 
     def __init__(self, model: Any, env: Any, seed: int | None = None, swap: bool = False,
-                 patience: int | None = None) -> None:
+                 patience: int | None = None, eager: bool = False) -> None:
         if not callable(getattr(model, "predict", None)) and not callable(getattr(model, "action_probabilities", None)):
             raise TypeError(f"ShieldedPolicy needs a model with predict(), got {type(model).__name__}")
         if patience is not None and (isinstance(patience, bool) or not isinstance(patience, int) or patience < 1):
@@ -190,6 +193,7 @@ class ShieldedPolicy(PrioritisedPolicy):
         self.model = model
         self.swap = bool(swap)
         self.patience = patience
+        self.eager = bool(eager)
         self.waits = WaitCounter()
         super().__init__(env, seed)
 
@@ -222,12 +226,11 @@ class ShieldedPolicy(PrioritisedPolicy):
 
         def plan(view: InstanceView) -> np.ndarray:
             priorities, rng = self.planning_inputs(view, deterministic, episode_start)
-            own = probs[view.rows]
+            own = probs[view.rows].copy()
+            if self.eager:  # off its goal, an agent stays only when the planner finds no move for it
+                own[~view.on_goal, STAY] = 0.0
             if self.patience is not None:  # agents kept waiting too long plan by distance, as PIBT does
-                stuck = self.waits(view) >= self.patience
-                if stuck.any():
-                    own = own.copy()
-                    own[stuck] = 0.0
+                own[self.waits(view) >= self.patience] = 0.0
             return shield_actions(view.grid, view.distances, view.positions, own,
                                   priorities, rng=rng, sample=not deterministic, swap=self.swap)
 

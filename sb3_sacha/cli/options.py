@@ -207,7 +207,9 @@ def add_policy_options(parser: argparse.ArgumentParser, seed_help: str) -> None:
     parser.add_argument("--shield", choices=SHIELDS, help="make the policy's actions collision-free with PIBT (CS-PIBT); "
                                                          "pibt_swap: PIBT with LaCAM*'s swap operation; "
                                                          "pibt_patient: an agent that stood still off its goal "
-                                                         "plans by distance on the next step; pibt_swap_patient: both")
+                                                         "plans by distance on the next step; pibt_swap_patient: both; "
+                                                         "pibt_eager: an agent off its goal waits only when no move is "
+                                                         "left to it; pibt_swap_patient_eager: all three")
     parser.add_argument("--seed", type=int, default=0, help=seed_help)
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument("--deterministic", dest="deterministic", action="store_true", default=None,

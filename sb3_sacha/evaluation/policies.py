@@ -45,15 +45,18 @@ __all__ = [
     "shielded",
 ]
 
-#: Safety layers ``--shield`` accepts, by name: ``(swap, patience)`` of their
+#: Safety layers ``--shield`` accepts, by name: ``(swap, patience, eager)`` of their
 #: :class:`~sb3_sacha.baselines.shield.ShieldedPolicy`. CS-PIBT; CS-PIBT planned with LaCAM*'s swap operation; the patient
-#: CS-PIBT, in which an agent that stood still off its goal on the last step plans by distance (docs/baselines.md); and
-#: the patient one planned with the swap operation.
-SHIELD_SETTINGS: dict[str, tuple[bool, int | None]] = {
-    "pibt": (False, None),
-    "pibt_swap": (True, None),
-    "pibt_patient": (False, 1),
-    "pibt_swap_patient": (True, 1),
+#: CS-PIBT, in which an agent that stood still off its goal on the last step plans by distance (docs/baselines.md); the
+#: patient one planned with the swap operation; the eager CS-PIBT, in which an agent off its goal waits only when no move
+#: is left to it; and the eager one, patient and planned with the swap operation.
+SHIELD_SETTINGS: dict[str, tuple[bool, int | None, bool]] = {
+    "pibt": (False, None, False),
+    "pibt_swap": (True, None, False),
+    "pibt_patient": (False, 1, False),
+    "pibt_swap_patient": (True, 1, False),
+    "pibt_eager": (False, None, True),
+    "pibt_swap_patient_eager": (True, 1, True),
 }
 SHIELDS = tuple(SHIELD_SETTINGS)
 
@@ -67,8 +70,8 @@ def check_shield(shield: str | None) -> None:
 def shielded(policy: Any, env: Any, shield: str, seed: int | None = None) -> ShieldedPolicy:
     """``policy`` made collision-free by the shield named ``shield`` (:data:`SHIELDS`) on ``env``."""
     check_shield(shield)
-    swap, patience = SHIELD_SETTINGS[shield]
-    return ShieldedPolicy(policy, env, seed=seed, swap=swap, patience=patience)
+    swap, patience, eager = SHIELD_SETTINGS[shield]
+    return ShieldedPolicy(policy, env, seed=seed, swap=swap, patience=patience, eager=eager)
 
 
 def baseline_names() -> tuple[str, ...]:
