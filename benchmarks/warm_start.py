@@ -120,6 +120,7 @@ class Progress(SittingCallback):
         if history.get("widened"):  # --labels outcome_equivalent: the rows given more than one right action
             print(f"wall_s={row['wall_s']:.0f} rows with a widened label {np.mean(history['widened'][-400:]):.4f}", flush=True)
 
+
 def main() -> None:
     parser = sitting_parser(__doc__)
     parser.add_argument("--schedule", type=int, default=6_000_000, help="agent-steps over which beta anneals 1 -> 0.2")

@@ -320,6 +320,12 @@ def test_bad_patience_is_refused(patience):
         ShieldedPolicy(AlwaysStay(), env, patience=patience)
 
 
+@pytest.mark.parametrize("eager", [1, "yes", None])
+def test_bad_eager_is_refused(eager):
+    with pytest.raises(ValueError, match="eager must be True or False"):
+        ShieldedPolicy(AlwaysStay(), dead_end_env(), eager=eager)
+
+
 def test_patience_with_the_swap_operation_passes_where_patience_alone_deadlocks():
     """An always-staying policy in the dead-end corridor: patience hands the waiting agents to PIBT's distance order,
     which cannot let them pass each other; with the swap step as well (``pibt_swap_patient``) they always do."""

@@ -190,6 +190,8 @@ class ShieldedPolicy(PrioritisedPolicy):
             raise TypeError(f"ShieldedPolicy needs a model with predict(), got {type(model).__name__}")
         if patience is not None and (isinstance(patience, bool) or not isinstance(patience, int) or patience < 1):
             raise ValueError(f"patience must be a positive integer or None, got {patience!r}")
+        if not isinstance(eager, (bool, np.bool_)):
+            raise ValueError(f"eager must be True or False, got {eager!r}")
         self.model = model
         self.swap = bool(swap)
         self.patience = patience
