@@ -13,18 +13,26 @@ Each line also gives how the agents spent their steps off their goals: the share
 share spent stepping back to the cell of two steps before (waiting counts every step an agent ends where it began:
 its own choice to stay, or a move the environment cancelled). ``--shield`` plays the policy through a collision shield,
 as the benchmark's ``--shield`` does; the observation's heuristic channel is the model's own (as in the benchmark).
+
+``--expert pibt_swap`` (or any baseline) binds that planner to the same environment and has it label every state the
+policy visits, its priorities following the policy's episode (as DAgger's labels are made). Each line then also says
+how the policy's off-goal waits split into its own choice to stay and moves the environment cancelled, how often the
+policy's action off goal is the expert's, and what the expert does where the policy chooses to stay: stay too, move
+towards the goal (into a cell another agent stands in now, i.e. following it, or into a free one), or move away.
 """
 
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 import numpy as np
 
+from sb3_sacha.envs.config import ACTION_DELTAS, STAY
 from sb3_sacha.envs.maps import MAPS_PATH_ENV, find_scen_files, resolve_data_file
 from sb3_sacha.evaluation.paper import paper_max_steps
-from sb3_sacha.evaluation.policies import SHIELDS, resolve_policy
-from sb3_sacha.evaluation.rollouts import Episode, run_episode
+from sb3_sacha.evaluation.policies import SHIELDS, baseline_names, resolve_policy
+from sb3_sacha.evaluation.rollouts import Episode, bind_policy, run_episode
 from sb3_sacha.evaluation.runner import EnvSettings, Setting, build_envs
 
 
@@ -61,6 +69,60 @@ def off_goal_habits(episode: Episode) -> tuple[float, float]:
     return float((waits & off).sum() / steps), float((back & off).sum() / steps)
 
 
+class LabelledRollout:
+    """A predictor that records, before each step of one POMAPFEnv, the cells, the expert's labels and its own actions."""
+
+    def __init__(self, predictor: Any, expert: Any, env: Any) -> None:
+        self.predictor, self.expert, self.env = predictor, expert, env
+        self.steps: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        cells = self.env.positions.copy()
+        labels, _ = self.expert.predict(observation, None, episode_start, True)
+        actions, state = self.predictor.predict(observation, state, episode_start, deterministic)
+        self.steps.append((cells, np.asarray(labels).reshape(-1).copy(), np.asarray(actions).reshape(-1).copy()))
+        return actions, state
+
+
+def against_expert(steps: list[tuple[np.ndarray, np.ndarray, np.ndarray]], paths: np.ndarray, goals: np.ndarray,
+                   distances: np.ndarray) -> dict[str, float]:
+    """Shares of the off-goal steps of one episode: waits by the policy's choice and by cancelled moves, agreement with
+    the expert; and of the policy's off-goal stays, what the expert does instead (see the module docstring).
+
+    :param steps: (cells (n, 2), expert labels (n,), policy actions (n,)) before each step, as :class:`LabelledRollout`
+    :param paths: (n, T + 1, 2) the episode's cells
+    :param goals: (n, 2) goal cells
+    :param distances: (n, rows, cols) distance of every cell to each agent's goal
+    """
+    steps = steps[: paths.shape[1] - 1]
+    cells = np.stack([step[0] for step in steps], axis=1)  # (n, T, 2)
+    labels = np.stack([step[1] for step in steps], axis=1)
+    actions = np.stack([step[2] for step in steps], axis=1)
+    off = (cells != goals[:, None]).any(-1)
+    waited = (paths[:, 1: len(steps) + 1] == cells).all(-1) & off
+    chosen_stay = (actions == STAY) & off
+    target = np.clip(cells + np.asarray(ACTION_DELTAS)[labels], 0, np.asarray(distances.shape[1:]) - 1)
+    agents = np.arange(len(goals))[:, None]
+    closer = distances[agents, target[..., 0], target[..., 1]] < distances[agents, cells[..., 0], cells[..., 1]]
+    occupied = np.zeros_like(off)
+    for t in range(cells.shape[1]):  # the expert's target cell holds another agent now
+        grid = np.full(distances.shape[1:], -1)
+        grid[cells[:, t, 0], cells[:, t, 1]] = np.arange(len(goals))
+        holder = grid[target[:, t, 0], target[:, t, 1]]
+        occupied[:, t] = (holder >= 0) & (holder != np.arange(len(goals)))
+    n_off, n_stay = max(int(off.sum()), 1), max(int(chosen_stay.sum()), 1)
+    return {
+        "waits_chosen": float((waited & chosen_stay).sum() / n_off),
+        "waits_cancelled": float((waited & ~chosen_stay).sum() / n_off),
+        "agreement": float(((actions == labels) & off).sum() / n_off),
+        "stay_expert_stays": float((chosen_stay & (labels == STAY)).sum() / n_stay),
+        "stay_expert_follows": float((chosen_stay & (labels != STAY) & closer & occupied).sum() / n_stay),
+        "stay_expert_towards_free": float((chosen_stay & (labels != STAY) & closer & ~occupied).sum() / n_stay),
+        "stay_expert_away": float((chosen_stay & (labels != STAY) & ~closer).sum() / n_stay),
+    }
+
+
 def describe(episode: Episode, window: int) -> tuple[int, int, list[tuple[int, int, int]]]:
     """(episode length, agents on their goals at the end, [(agent, distance to go, moves in the last window)])."""
     paths, instance = episode.paths, episode.instance
@@ -85,6 +147,7 @@ def main() -> None:
     parser.add_argument("--shield", choices=SHIELDS, help="play the policy through this collision shield")
     parser.add_argument("--window", type=int, default=100, help="steps at the end in which moves are counted")
     parser.add_argument("--show", action="store_true", help="print the map around every agent left off its goal")
+    parser.add_argument("--expert", choices=baseline_names(), help="a planner that labels every state the policy visits")
     args = parser.parse_args()
     try:
         map_file = resolve_data_file(args.map, ".map", MAPS_PATH_ENV)
@@ -100,7 +163,11 @@ def main() -> None:
         parser.error(str(error))
     failed = 0
     for path, env in zip(files, build_envs(setting, EnvSettings(heuristic_norm=source.settle_heuristic_norm(None)))):
-        episode = run_episode(source, env, seed=args.seed, deterministic=args.deterministic)
+        recorder = None
+        if args.expert:
+            predictor, _ = bind_policy(source, env, None, args.seed)
+            recorder = LabelledRollout(predictor, bind_policy(args.expert, env, None, args.seed)[0], env)
+        episode = run_episode(recorder or source, env, seed=args.seed, deterministic=args.deterministic)
         length, on_goal, stuck = describe(episode, args.window)
         waits, back = off_goal_habits(episode)
         failed += bool(stuck)
@@ -108,6 +175,14 @@ def main() -> None:
         habits = f"off-goal steps {waits:.0%} waiting, {back:.0%} stepping back"
         print(f"{path.name}: {length} steps, {on_goal}/{args.agents} on goal, {habits}"
               + (f"; off goal (agent:distance/moves) {detail}" if stuck else ""), flush=True)
+        if recorder is not None:
+            instance = episode.instance
+            shares = against_expert(recorder.steps, episode.paths, np.asarray(instance.goals), np.asarray(instance.distances))
+            print(f"    waiting by choice {shares['waits_chosen']:.0%}, by cancelled moves {shares['waits_cancelled']:.0%} "
+                  f"of the off-goal steps; the {args.expert} action in {shares['agreement']:.0%} of them; where the "
+                  f"policy stays, {args.expert} stays {shares['stay_expert_stays']:.0%}, follows the agent ahead "
+                  f"{shares['stay_expert_follows']:.0%}, moves towards the goal into a free cell "
+                  f"{shares['stay_expert_towards_free']:.0%}, moves away {shares['stay_expert_away']:.0%}", flush=True)
         if args.show:
             for agent, _, _ in stuck:
                 print("\n".join(f"    {line}" for line in [f"agent {agent}:", *neighbourhood(episode, agent)]))

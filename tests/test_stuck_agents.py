@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from stuck_agents import off_goal_habits  # noqa: E402
+from stuck_agents import against_expert, off_goal_habits  # noqa: E402
+
+from sb3_sacha.envs.config import RIGHT, STAY  # noqa: E402
 
 
 def episode(paths: list[list[tuple[int, int]]], goals: list[tuple[int, int]]) -> SimpleNamespace:
@@ -36,3 +38,22 @@ def test_an_agent_that_never_moves_while_off_its_goal_waits_every_step() -> None
 def test_a_straight_walk_neither_waits_nor_steps_back() -> None:
     waits, back = off_goal_habits(episode([[(0, c) for c in range(6)]], [(0, 5)]))
     assert (waits, back) == (0.0, 0.0)
+
+
+def test_waits_split_into_choices_and_cancelled_moves_and_the_experts_alternatives() -> None:
+    # a corridor: agent 0 goes to (0, 3) behind agent 1, which goes to (0, 2)
+    distances = np.array([[[3, 2, 1, 0]], [[2, 1, 0, 1]]], dtype=float)
+    goals = np.array([(0, 3), (0, 2)])
+    # step 0: the expert moves both; the policy keeps agent 0 (by choice) and moves agent 1 onto its goal
+    # step 1: agent 0 tries to move and the environment cancels it; agent 1 stays on its goal
+    steps = [(np.array([(0, 0), (0, 1)]), np.array([RIGHT, RIGHT]), np.array([STAY, RIGHT])),
+             (np.array([(0, 0), (0, 2)]), np.array([RIGHT, STAY]), np.array([RIGHT, STAY]))]
+    paths = np.array([[(0, 0), (0, 0), (0, 0)], [(0, 1), (0, 2), (0, 2)]])
+    shares = against_expert(steps, paths, goals, distances)
+    # three off-goal agent-steps: agent 0 twice, agent 1 once
+    assert shares["waits_chosen"] == pytest.approx(1 / 3)
+    assert shares["waits_cancelled"] == pytest.approx(1 / 3)
+    assert shares["agreement"] == pytest.approx(2 / 3)
+    # where the policy stayed, the expert moved agent 0 towards its goal into agent 1's cell: following it
+    assert (shares["stay_expert_follows"], shares["stay_expert_stays"], shares["stay_expert_towards_free"],
+            shares["stay_expert_away"]) == (1.0, 0.0, 0.0, 0.0)
