@@ -201,7 +201,7 @@ class _Cloner:
         if settings.labels == "outcome_equivalent":
             from sb3_sacha.baselines.binding import unwrap_env
 
-            self.state = unwrap_env(env, "outcome-equivalent labels")  # whose instance views the sets are computed from
+            self.unwrapped_env = unwrap_env(env, "outcome-equivalent labels")  # the sets come from its instance views
             self.masks = np.zeros((self.buffer.buffer_size, self.rows), dtype=np.uint8)
 
     def run(self, callback: BaseCallback | None) -> None:
@@ -220,7 +220,7 @@ class _Cloner:
             labels, _ = self.expert.predict(obs, None, episode_start, deterministic=True)
             labels = np.asarray(labels, dtype=np.int64).reshape(-1)
             if self.masks is not None:  # from the state the labels are for, before the step
-                masks = outcome_equivalent_masks(self.state.instance_views(), labels)
+                masks = outcome_equivalent_masks(self.unwrapped_env.instance_views(), labels)
                 self.masks[self.buffer.pos] = masks
                 history["widened"].append(float((masks != (1 << labels)).mean()))
             own, next_hidden = self.policy.predict(cast("dict[str, np.ndarray]", obs), hidden,
