@@ -29,7 +29,8 @@ from sb3_sacha import SACHA, AgentVecEnv
 from sb3_sacha.envs import POMAPFEnv
 from sb3_sacha.envs.config import HEURISTIC_NORMS
 from sb3_sacha.envs.samplers import RandomGridSampler, RoomMapSampler
-from sb3_sacha.sacha.imitation import EXPERTS, LABEL_RULES, DAggerSettings
+from sb3_sacha.evaluation.policies import SHIELDS
+from sb3_sacha.sacha.imitation import EXPERTS, LABEL_RULES, DAggerSettings, ShieldedTeacher
 
 #: (map, density or None for a MovingAI map, agents, step limit) of every instance of the training pool
 TASK_POOL: list[tuple[str | int, float | None, int, int]] = [
@@ -137,6 +138,10 @@ def main() -> None:
                         help="first sitting with --init: continue its actor under --heuristic-norm although it was "
                              "trained with another observation variant of the same shape (e.g. to learn the priority "
                              "marks of relative_distance_priority)")
+    parser.add_argument("--teacher", help="instead of --expert: this model (a zip or a shipped model's name), frozen, "
+                                          "executed through --teacher-shield (ShieldedTeacher; every sitting)")
+    parser.add_argument("--teacher-shield", default="pibt_swap_patient_eager", choices=SHIELDS,
+                        help="the shield of --teacher")
     parser.add_argument("--labels", default="expert", choices=LABEL_RULES,
                         help="a row's label: the expert's action, or every action with the same outcome "
                              "(outcome_equivalent: an agent kept behind a kept agent may push towards its goal)")
@@ -149,6 +154,10 @@ def main() -> None:
         init = resolve_model(args.init) if args.init else None
     except ValueError as error:
         parser.error(f"--init: {error}")
+    try:
+        teacher_path = resolve_model(args.teacher) if args.teacher else None
+    except ValueError as error:
+        parser.error(f"--teacher: {error}")
     norm = sitting_heuristic_norm(args.heuristic_norm, args.out, init)
     print(f"heuristic_norm {norm}", flush=True)
     checkpoint, venv, model = open_sitting(args, partial(make_env, pool=args.pool, heuristic_norm=norm))
@@ -172,7 +181,12 @@ def main() -> None:
     else:
         settings = DAggerSettings(batch_size=720, learning_rate=args.learning_rate, labels=args.labels)
         schedule = args.schedule
-    model.pretrain(10**12, expert=args.expert, settings=settings, callback=progress, schedule_timesteps=schedule,
+    expert: str | ShieldedTeacher = args.expert
+    if teacher_path is not None:
+        teacher = SACHA.load(teacher_path, env=venv)
+        expert = ShieldedTeacher(teacher, venv, shield=args.teacher_shield, seed=args.seed)
+        print(f"teacher {args.teacher} through {args.teacher_shield}", flush=True)
+    model.pretrain(10**12, expert=expert, settings=settings, callback=progress, schedule_timesteps=schedule,
                    log_interval=10**9)
 
 

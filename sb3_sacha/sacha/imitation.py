@@ -17,6 +17,7 @@ agent ahead moves away (the expert moves the follower) or stays (the expert keep
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING, Any, Protocol, cast
@@ -34,8 +35,8 @@ from sb3_sacha.envs.view import InstanceView
 if TYPE_CHECKING:
     from sb3_sacha.sacha.sacha import SACHA
 
-__all__ = ["EXPERTS", "LABEL_RULES", "DAggerSettings", "Expert", "behaviour_clone", "make_expert", "outcome_equivalent_masks",
-           "set_cloning_loss"]
+__all__ = ["EXPERTS", "LABEL_RULES", "DAggerSettings", "Expert", "ShieldedTeacher", "behaviour_clone", "make_expert",
+           "outcome_equivalent_masks", "set_cloning_loss"]
 
 #: the named experts ``SACHA.pretrain`` accepts
 EXPERTS = ("pibt", "pibt_swap", "greedy")
@@ -51,6 +52,50 @@ class Expert(Protocol):
 
     def predict(self, observation: Any, state: Any = None, episode_start: np.ndarray | None = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]: ...
+
+
+class ShieldedTeacher:
+    """A DAgger expert made of a trained SACHA policy: a frozen copy of it, executed through a CS-PIBT shield.
+
+    The labels are then the shield's collision-free actions for the policy's own action distributions, so cloning them
+    distils the shield into the actor (self-distillation, beyond the paper; docs/training.md). The copy is taken at
+    construction and never trained; its GRU memory is carried from call to call and zeroed where ``episode_start`` is
+    set, as ``SACHA.predict`` carries it.
+
+    :param policy: a SACHA model or policy; its actor is copied.
+    :param env: the AgentVecEnv the labels are for (the shield reads the map, goals and positions from it).
+    :param shield: a name of ``sb3_sacha.evaluation.policies.SHIELDS``, e.g. ``"pibt_swap_patient_eager"``.
+    :param seed: seed of the shield's tie breaks and of the first choices it samples.
+    :param sample: sample each agent's first choice from the policy (the benchmark's default mode) rather than take
+        its argmax, whatever ``deterministic`` the caller passes; the labels then follow the policy's distribution.
+    """
+
+    def __init__(self, policy: Any, env: Any, shield: str = "pibt_swap_patient_eager", seed: int | None = None,
+                 sample: bool = True) -> None:
+        from sb3_sacha.baselines.shield import ShieldedPolicy
+        from sb3_sacha.evaluation.policies import SHIELD_SETTINGS, check_shield
+        from sb3_sacha.sacha.policies import SACHAPolicy
+
+        if shield is None:
+            raise ValueError("ShieldedTeacher needs a shield")
+        check_shield(shield)
+        source = policy if isinstance(policy, SACHAPolicy) else getattr(policy, "policy", None)
+        if not isinstance(source, SACHAPolicy):
+            raise TypeError(f"ShieldedTeacher needs a SACHA model or policy, got {type(policy).__name__}")
+        self.policy = copy.deepcopy(source)
+        self.policy.set_training_mode(False)
+        for parameter in self.policy.parameters():
+            parameter.requires_grad_(False)
+        swap, patience, eager = SHIELD_SETTINGS[shield]
+        self.shield_name, self.sample = shield, bool(sample)
+        self.shield = ShieldedPolicy(self.policy, env, seed=seed, swap=swap, patience=patience, eager=eager)
+        self.state: Any = None
+
+    def predict(self, observation: Any, state: Any = None, episode_start: np.ndarray | None = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        """One collision-free action per row; the teacher's own memory is kept here, so ``state`` is ignored."""
+        actions, self.state = self.shield.predict(observation, self.state, episode_start, deterministic=not self.sample)
+        return actions, None
 
 
 def make_expert(expert: str | Expert, env: Any, seed: int | None) -> Expert:
