@@ -3,9 +3,12 @@
     python benchmarks/warm_start.py --out benchmarks/runs/sacha_warm_start --hours 2.5 --schedule 6000000
     python benchmarks/warm_start.py --out benchmarks/runs/sacha_warm_start --hours 2.5   # resumes the checkpoint
     python benchmarks/warm_start.py --out RUN --init sacha --expert pibt_swap --pool warehouse --beta 0.3 --hours 1
+    python benchmarks/warm_start.py --out RUN --init sacha --teacher sacha --pool mixed --beta 0.2 --learning-rate 1e-4
 
-The last form continues DAgger from a trained model (a zip or a shipped model's name) with another expert, here
-PIBT with LaCAM*'s swap operation; the expert's share is then the constant ``--beta``.
+The third form continues DAgger from a trained model (a zip or a shipped model's name) with another expert, here
+PIBT with LaCAM*'s swap operation; the expert's share is then the constant ``--beta``. The last one takes a trained
+model itself, frozen and executed through ``--teacher-shield`` (``ShieldedTeacher``), as the expert: the recipe of the
+shipped ``sacha``'s last phase (30 minutes: ``--hours 0.5``).
 
 The training task is a fixed pool of instances (random 32 x 32 and 64 x 64 maps of density 0.1-0.2 and the
 MovingAI warehouse map, 16-64 agents, random starts and goals at every episode; ``TASK_POOL``; ``--pool`` names

@@ -62,7 +62,7 @@ class ShieldedTeacher:
     construction and never trained; its GRU memory is carried from call to call and zeroed where ``episode_start`` is
     set, as ``SACHA.predict`` carries it.
 
-    :param policy: a SACHA model or policy; its actor is copied.
+    :param policy: a SACHA model or policy; the policy is copied (actor with its memory, and the rest unused).
     :param env: the AgentVecEnv the labels are for (the shield reads the map, goals and positions from it).
     :param shield: a name of ``sb3_sacha.evaluation.policies.SHIELDS``, e.g. ``"pibt_swap_patient_eager"``.
     :param seed: seed of the shield's tie breaks and of the first choices it samples.
