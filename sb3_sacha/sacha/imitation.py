@@ -72,13 +72,12 @@ class ShieldedTeacher:
 
     def __init__(self, policy: Any, env: Any, shield: str = "pibt_swap_patient_eager", seed: int | None = None,
                  sample: bool = True) -> None:
-        from sb3_sacha.baselines.shield import ShieldedPolicy
-        from sb3_sacha.evaluation.policies import SHIELD_SETTINGS, check_shield
+        from sb3_sacha.evaluation.policies import check_shield, shielded
         from sb3_sacha.sacha.policies import SACHAPolicy
 
         if shield is None:
             raise ValueError("ShieldedTeacher needs a shield")
-        check_shield(shield)
+        check_shield(shield)  # before the copy
         source = policy if isinstance(policy, SACHAPolicy) else getattr(policy, "policy", None)
         if not isinstance(source, SACHAPolicy):
             raise TypeError(f"ShieldedTeacher needs a SACHA model or policy, got {type(policy).__name__}")
@@ -86,9 +85,8 @@ class ShieldedTeacher:
         self.policy.set_training_mode(False)
         for parameter in self.policy.parameters():
             parameter.requires_grad_(False)
-        swap, patience, eager = SHIELD_SETTINGS[shield]
-        self.shield_name, self.sample = shield, bool(sample)
-        self.shield = ShieldedPolicy(self.policy, env, seed=seed, swap=swap, patience=patience, eager=eager)
+        self.sample = bool(sample)
+        self.shield = shielded(self.policy, env, shield, seed=seed)
         self.state: Any = None
 
     def predict(self, observation: Any, state: Any = None, episode_start: np.ndarray | None = None,
