@@ -4,11 +4,13 @@
     python benchmarks/warm_start.py --out benchmarks/runs/sacha_warm_start --hours 2.5   # resumes the checkpoint
     python benchmarks/warm_start.py --out RUN --init sacha --expert pibt_swap --pool warehouse --beta 0.3 --hours 1
     python benchmarks/warm_start.py --out RUN --init sacha --teacher sacha --pool mixed --beta 0.2 --learning-rate 1e-4
+    python benchmarks/warm_start.py --out RUN --init sacha --teacher sacha --teacher-on rooms --expert pibt_swap --pool mixed --beta 0.2
 
 The third form continues DAgger from a trained model (a zip or a shipped model's name) with another expert, here
 PIBT with LaCAM*'s swap operation; the expert's share is then the constant ``--beta``. The last one takes a trained
 model itself, frozen and executed through ``--teacher-shield`` (``ShieldedTeacher``), as the expert: the recipe of the
-shipped ``sacha``'s last phase (30 minutes: ``--hours 0.5``).
+shipped ``sacha``'s last phase (30 minutes: ``--hours 0.5``). With ``--teacher-on rooms`` the teacher labels only the
+pool's generated room maps and ``--expert`` the other instances (``PerInstanceExpert``).
 
 The training task is a fixed pool of instances (random 32 x 32 and 64 x 64 maps of density 0.1-0.2 and the
 MovingAI warehouse map, 16-64 agents, random starts and goals at every episode; ``TASK_POOL``; ``--pool`` names
@@ -33,7 +35,15 @@ from sb3_sacha.envs import POMAPFEnv
 from sb3_sacha.envs.config import HEURISTIC_NORMS
 from sb3_sacha.envs.samplers import RandomGridSampler, RoomMapSampler
 from sb3_sacha.evaluation.policies import SHIELDS
-from sb3_sacha.sacha.imitation import EXPERTS, LABEL_RULES, DAggerSettings, ShieldedTeacher
+from sb3_sacha.sacha.imitation import (
+    EXPERTS,
+    LABEL_RULES,
+    DAggerSettings,
+    Expert,
+    PerInstanceExpert,
+    ShieldedTeacher,
+    make_expert,
+)
 
 #: (map, density or None for a MovingAI map, agents, step limit) of every instance of the training pool
 TASK_POOL: list[tuple[str | int, float | None, int, int]] = [
@@ -85,6 +95,8 @@ MIXED_POOL: list[tuple[str | int | RoomMapSampler, float | None, int, int]] = [
 ]
 #: the training pools by name (``--pool`` of ``rl_from_clone.py``)
 POOLS = {"crowd": TASK_POOL, "warehouse": WAREHOUSE_POOL, "rooms": ROOMS_POOL, "doorways": DOORWAYS_POOL, "mixed": MIXED_POOL}
+#: the instances ``--teacher`` labels (``--teacher-on``): all, or the generated room maps, ``--expert`` the rest
+TEACHER_ON = ("all", "rooms")
 FIELDS = ("wall_s", "agent_steps", "beta", "loss", "accuracy", "train_success", "episodes")
 
 
@@ -145,12 +157,17 @@ def main() -> None:
                                           "executed through --teacher-shield (ShieldedTeacher; every sitting)")
     parser.add_argument("--teacher-shield", default="pibt_swap_patient_eager", choices=SHIELDS,
                         help="the shield of --teacher")
+    parser.add_argument("--teacher-on", default="all", choices=TEACHER_ON,
+                        help="the instances --teacher labels: all, or the generated room maps only (rooms), --expert "
+                             "labelling the others (PerInstanceExpert)")
     parser.add_argument("--labels", default="expert", choices=LABEL_RULES,
                         help="a row's label: the expert's action, or every action with the same outcome "
                              "(outcome_equivalent: an agent kept behind a kept agent may push towards its goal)")
     args = parser.parse_args()
     if args.init and args.beta is None:
         parser.error("--init needs --beta: the schedule of --schedule starts from a new actor")
+    if args.teacher_on != "all" and not args.teacher:
+        parser.error("--teacher-on needs --teacher")
     if args.reobserve and not (args.init and args.heuristic_norm):
         parser.error("--reobserve needs --init and --heuristic-norm")
     try:
@@ -184,13 +201,25 @@ def main() -> None:
     else:
         settings = DAggerSettings(batch_size=720, learning_rate=args.learning_rate, labels=args.labels)
         schedule = args.schedule
-    expert: str | ShieldedTeacher = args.expert
+    expert: str | ShieldedTeacher | PerInstanceExpert = args.expert
     if teacher_path is not None:
         teacher = SACHA.load(teacher_path, env=venv)
         expert = ShieldedTeacher(teacher, venv, shield=args.teacher_shield, seed=args.seed)
         print(f"teacher {args.teacher} through {args.teacher_shield}", flush=True)
+        if args.teacher_on == "rooms":
+            expert = teacher_on_rooms(venv, args.pool, expert, make_expert(args.expert, venv, args.seed))
+            print(f"the teacher labels instances {np.flatnonzero(expert.instance_expert == 0).tolist()}, "
+                  f"{args.expert} the others", flush=True)
     model.pretrain(10**12, expert=expert, settings=settings, callback=progress, schedule_timesteps=schedule,
                    log_interval=10**9)
+
+
+def teacher_on_rooms(venv: AgentVecEnv, pool: str, teacher: Expert, planner: Expert) -> PerInstanceExpert:
+    """The expert that labels the pool's generated room maps with ``teacher`` and its other instances with ``planner``."""
+    rooms = [isinstance(task[0], RoomMapSampler) for task in POOLS[pool]]
+    if not any(rooms):
+        raise ValueError(f"--teacher-on rooms: the pool {pool!r} has no generated room maps")
+    return PerInstanceExpert(venv, [teacher, planner], [0 if room else 1 for room in rooms])
 
 
 def resolve_model(name: str) -> str:

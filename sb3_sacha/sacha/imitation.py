@@ -35,8 +35,8 @@ from sb3_sacha.envs.view import InstanceView
 if TYPE_CHECKING:
     from sb3_sacha.sacha.sacha import SACHA
 
-__all__ = ["EXPERTS", "LABEL_RULES", "DAggerSettings", "Expert", "ShieldedTeacher", "behaviour_clone", "make_expert",
-           "outcome_equivalent_masks", "set_cloning_loss"]
+__all__ = ["EXPERTS", "LABEL_RULES", "DAggerSettings", "Expert", "PerInstanceExpert", "ShieldedTeacher", "behaviour_clone",
+           "make_expert", "outcome_equivalent_masks", "set_cloning_loss"]
 
 #: the named experts ``SACHA.pretrain`` accepts
 EXPERTS = ("pibt", "pibt_swap", "greedy")
@@ -93,6 +93,51 @@ class ShieldedTeacher:
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
         """One collision-free action per row; the teacher's own memory is kept here, so ``state`` is ignored."""
         actions, self.state = self.shield.predict(observation, self.state, episode_start, deterministic=not self.sample)
+        return actions, None
+
+
+class PerInstanceExpert:
+    """A DAgger expert that labels each instance of the environment with one of several experts (beyond the paper).
+
+    Every expert labels every row at every step (so each keeps its own state, e.g. a :class:`ShieldedTeacher`'s GRU
+    memory, over whole episodes); a row's label is that of its instance's expert. E.g. a shielded teacher on the
+    generated room maps, where its own execution is the better label, and PIBT + swap on the warehouse, where the
+    planner's is (``benchmarks/warm_start.py --teacher-on rooms``; docs/training.md).
+
+    :param env: the AgentVecEnv the labels are for; its row layout must not change.
+    :param experts: the experts, each with an SB3-style ``predict`` bound to ``env``.
+    :param instance_expert: for each instance of ``env``, the index of its expert in ``experts``.
+    """
+
+    def __init__(self, env: Any, experts: Sequence[Expert], instance_expert: Sequence[int]) -> None:
+        if not experts:
+            raise ValueError("PerInstanceExpert needs at least one expert")
+        for k, expert in enumerate(experts):
+            if not callable(getattr(expert, "predict", None)):
+                raise TypeError(f"experts[{k}] has no predict method: {type(expert).__name__}")
+        choice = np.asarray(instance_expert)
+        if choice.shape != (env.num_instances,) or not np.issubdtype(choice.dtype, np.integer):
+            raise ValueError(f"instance_expert must hold one integer per instance of the env ({env.num_instances}), "
+                             f"got {instance_expert!r}")
+        if choice.min() < 0 or choice.max() >= len(experts):
+            raise ValueError(f"instance_expert must index the {len(experts)} experts, got {choice.tolist()}")
+        self.env = env
+        self.experts = list(experts)
+        self.instance_expert = choice.astype(np.int64)
+
+    def predict(self, observation: Any, state: Any = None, episode_start: np.ndarray | None = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        """One action per row: every expert's labels, each row taking its instance's expert's."""
+        row_expert = self.instance_expert[self.env.agent_instance]
+        actions: np.ndarray | None = None
+        for k, expert in enumerate(self.experts):
+            labels, _ = expert.predict(observation, None, episode_start, deterministic=deterministic)
+            labels = np.asarray(labels)
+            if actions is None:
+                actions = labels.copy()
+            rows = row_expert == k
+            actions[rows] = labels[rows]
+        assert actions is not None
         return actions, None
 
 
