@@ -4,7 +4,8 @@
     python benchmarks/warm_start.py --out benchmarks/runs/sacha_warm_start --hours 2.5   # resumes the checkpoint
     python benchmarks/warm_start.py --out RUN --init sacha --expert pibt_swap --pool warehouse --beta 0.3 --hours 1
     python benchmarks/warm_start.py --out RUN --init sacha --teacher sacha --pool mixed --beta 0.2 --learning-rate 1e-4
-    python benchmarks/warm_start.py --out RUN --init sacha --teacher sacha --teacher-on rooms --expert pibt_swap --pool mixed --beta 0.2
+    python benchmarks/warm_start.py --out RUN --init sacha --teacher sacha --teacher-on rooms --expert pibt_swap \
+        --pool mixed --beta 0.2 --learning-rate 1e-4
 
 The third form continues DAgger from a trained model (a zip or a shipped model's name) with another expert, here
 PIBT with LaCAM*'s swap operation; the expert's share is then the constant ``--beta``. The last one takes a trained
