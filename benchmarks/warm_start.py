@@ -41,6 +41,7 @@ from sb3_sacha.sacha.imitation import (
     LABEL_RULES,
     DAggerSettings,
     Expert,
+    FrozenTeacher,
     PerInstanceExpert,
     ShieldedTeacher,
     make_expert,
@@ -98,6 +99,8 @@ MIXED_POOL: list[tuple[str | int | RoomMapSampler, float | None, int, int]] = [
 POOLS = {"crowd": TASK_POOL, "warehouse": WAREHOUSE_POOL, "rooms": ROOMS_POOL, "doorways": DOORWAYS_POOL, "mixed": MIXED_POOL}
 #: the instances ``--teacher`` labels (``--teacher-on``): all, or the generated room maps, ``--expert`` the rest
 TEACHER_ON = ("all", "rooms")
+#: the labels of the instances ``--teacher`` leaves (``--elsewhere``): ``--expert``'s, or the teacher's own (an anchor)
+ELSEWHERE = ("expert", "anchor")
 FIELDS = ("wall_s", "agent_steps", "beta", "loss", "accuracy", "train_success", "episodes")
 
 
@@ -161,6 +164,9 @@ def main() -> None:
     parser.add_argument("--teacher-on", default="all", choices=TEACHER_ON,
                         help="the instances --teacher labels: all, or the generated room maps only (rooms), --expert "
                              "labelling the others (PerInstanceExpert)")
+    parser.add_argument("--elsewhere", default="expert", choices=ELSEWHERE,
+                        help="with --teacher-on rooms, the labels of the other instances: --expert's, or the teacher's "
+                             "own sampled actions unshielded (anchor: FrozenTeacher, keeping the policy as it was there)")
     parser.add_argument("--labels", default="expert", choices=LABEL_RULES,
                         help="a row's label: the expert's action, or every action with the same outcome "
                              "(outcome_equivalent: an agent kept behind a kept agent may push towards its goal)")
@@ -169,6 +175,8 @@ def main() -> None:
         parser.error("--init needs --beta: the schedule of --schedule starts from a new actor")
     if args.teacher_on != "all" and not args.teacher:
         parser.error("--teacher-on needs --teacher")
+    if args.elsewhere != "expert" and args.teacher_on == "all":
+        parser.error("--elsewhere needs --teacher-on rooms")
     if args.reobserve and not (args.init and args.heuristic_norm):
         parser.error("--reobserve needs --init and --heuristic-norm")
     try:
@@ -202,15 +210,16 @@ def main() -> None:
     else:
         settings = DAggerSettings(batch_size=720, learning_rate=args.learning_rate, labels=args.labels)
         schedule = args.schedule
-    expert: str | ShieldedTeacher | PerInstanceExpert = args.expert
+    expert: str | Expert = args.expert
     if teacher_path is not None:
         teacher = SACHA.load(teacher_path, env=venv)
         expert = ShieldedTeacher(teacher, venv, shield=args.teacher_shield, seed=args.seed)
         print(f"teacher {args.teacher} through {args.teacher_shield}", flush=True)
         if args.teacher_on == "rooms":
-            expert = teacher_on_rooms(venv, args.pool, expert, make_expert(args.expert, venv, args.seed))
+            others = FrozenTeacher(teacher) if args.elsewhere == "anchor" else make_expert(args.expert, venv, args.seed)
+            expert = teacher_on_rooms(venv, args.pool, expert, others)
             print(f"the teacher labels instances {np.flatnonzero(expert.instance_expert == 0).tolist()}, "
-                  f"{args.expert} the others", flush=True)
+                  f"{'itself unshielded' if args.elsewhere == 'anchor' else args.expert} the others", flush=True)
     model.pretrain(10**12, expert=expert, settings=settings, callback=progress, schedule_timesteps=schedule,
                    log_interval=10**9)
 

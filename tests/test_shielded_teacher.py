@@ -11,7 +11,7 @@ from sb3_sacha import SACHA, AgentVecEnv
 from sb3_sacha.baselines.shield import ShieldedPolicy
 from sb3_sacha.envs import make_pomapf
 from sb3_sacha.envs.config import STAY
-from sb3_sacha.sacha.imitation import DAggerSettings, ShieldedTeacher
+from sb3_sacha.sacha.imitation import DAggerSettings, FrozenTeacher, ShieldedTeacher
 
 SMALL = {"features_extractor_kwargs": {"features_dim": 32, "channels": 8, "num_heads": 2}}
 
@@ -91,3 +91,48 @@ def test_bad_teachers_are_refused() -> None:
         ShieldedTeacher(model, env, shield=None)  # type: ignore[arg-type]
     with pytest.raises(TypeError, match="SACHA model or policy"):
         ShieldedTeacher(object(), env)
+
+
+@pytest.mark.parametrize("sample", [False, True])
+def test_a_frozen_teachers_labels_are_the_policys_own_actions_with_its_memory_carried(sample: bool) -> None:
+    env = venv(agents=5, size=6, steps=6)
+    model = SACHA("AttnPolicy", env, seed=0, policy_kwargs=SMALL)
+    teacher = FrozenTeacher(model, sample=sample)
+    obs, state = env.reset(), None
+    episode_start = np.ones(env.num_envs, dtype=bool)
+    rng = np.random.default_rng(0)
+    restarts = 0
+    for step in range(10):
+        th.manual_seed(step)
+        labels, returned = teacher.predict(obs, None, episode_start, deterministic=True)  # sample=True still samples
+        th.manual_seed(step)
+        expected, state = model.policy.predict(obs, state, episode_start, deterministic=not sample)
+        assert returned is None
+        np.testing.assert_array_equal(labels, expected)
+        np.testing.assert_allclose(teacher.state, state)
+        obs, _, dones, _ = env.step(rng.integers(0, 5, env.num_envs))
+        episode_start = dones.astype(bool)
+        restarts += int(episode_start.sum())
+    assert restarts
+
+
+def test_a_frozen_teacher_samples_rather_than_takes_the_argmax() -> None:
+    env = venv(agents=8, size=8, instances=4)
+    model = SACHA("AttnPolicy", env, seed=0, policy_kwargs=SMALL)  # untrained: nearly uniform action distributions
+    obs = env.reset()
+    start = np.ones(env.num_envs, dtype=bool)
+    argmax, _ = FrozenTeacher(model, sample=False).predict(obs, None, start)
+    sampled, _ = FrozenTeacher(model, sample=True).predict(obs, None, start)
+    assert (sampled != argmax).mean() > 0.3
+
+
+def test_a_frozen_teacher_is_a_frozen_copy() -> None:
+    env = venv(agents=4, size=6)
+    model = SACHA("AttnPolicy", env, seed=0, policy_kwargs=SMALL)
+    teacher = FrozenTeacher(model)
+    before = parameters(teacher.policy)
+    model.pretrain(60, expert=teacher, settings=DAggerSettings(batch_size=16, learning_rate=1e-2))
+    assert all(th.equal(a, b) for a, b in zip(before, teacher.policy.parameters()))
+    assert not any(p.requires_grad for p in teacher.policy.parameters())
+    with pytest.raises(TypeError, match="FrozenTeacher needs a SACHA model or policy"):
+        FrozenTeacher(object())

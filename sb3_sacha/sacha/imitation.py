@@ -35,8 +35,8 @@ from sb3_sacha.envs.view import InstanceView
 if TYPE_CHECKING:
     from sb3_sacha.sacha.sacha import SACHA
 
-__all__ = ["EXPERTS", "LABEL_RULES", "DAggerSettings", "Expert", "PerInstanceExpert", "ShieldedTeacher", "behaviour_clone",
-           "make_expert", "outcome_equivalent_masks", "set_cloning_loss"]
+__all__ = ["EXPERTS", "LABEL_RULES", "DAggerSettings", "Expert", "FrozenTeacher", "PerInstanceExpert", "ShieldedTeacher",
+           "behaviour_clone", "make_expert", "outcome_equivalent_masks", "set_cloning_loss"]
 
 #: the named experts ``SACHA.pretrain`` accepts
 EXPERTS = ("pibt", "pibt_swap", "greedy")
@@ -54,7 +54,40 @@ class Expert(Protocol):
                 deterministic: bool = True) -> tuple[np.ndarray, Any]: ...
 
 
-class ShieldedTeacher:
+class FrozenTeacher:
+    """A DAgger expert made of a trained SACHA policy as it is: a frozen copy of it, whose own actions are the labels.
+
+    Cloning them keeps the learner near the teacher (an anchor, beyond the paper): e.g. on the instances where a
+    :class:`PerInstanceExpert` should leave the policy as it was while another expert teaches elsewhere. The copy is
+    taken at construction and never trained; its GRU memory is carried from call to call and zeroed where
+    ``episode_start`` is set, as ``SACHA.predict`` carries it.
+
+    :param policy: a SACHA model or policy; the policy is copied (actor with its memory, and the rest unused).
+    :param sample: sample the labels from the policy (the benchmark's default mode) rather than take its argmax,
+        whatever ``deterministic`` the caller passes; their cross-entropy is then the KL to the teacher plus a constant.
+    """
+
+    def __init__(self, policy: Any, sample: bool = True) -> None:
+        from sb3_sacha.sacha.policies import SACHAPolicy
+
+        source = policy if isinstance(policy, SACHAPolicy) else getattr(policy, "policy", None)
+        if not isinstance(source, SACHAPolicy):
+            raise TypeError(f"{type(self).__name__} needs a SACHA model or policy, got {type(policy).__name__}")
+        self.policy = copy.deepcopy(source)
+        self.policy.set_training_mode(False)
+        for parameter in self.policy.parameters():
+            parameter.requires_grad_(False)
+        self.sample = bool(sample)
+        self.state: Any = None
+
+    def predict(self, observation: Any, state: Any = None, episode_start: np.ndarray | None = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        """One action per row; the teacher's own memory is kept here, so ``state`` is ignored."""
+        actions, self.state = self.policy.predict(observation, self.state, episode_start, deterministic=not self.sample)
+        return actions, None
+
+
+class ShieldedTeacher(FrozenTeacher):
     """A DAgger expert made of a trained SACHA policy: a frozen copy of it, executed through a CS-PIBT shield.
 
     The labels are then the shield's collision-free actions for the policy's own action distributions, so cloning them
@@ -73,21 +106,12 @@ class ShieldedTeacher:
     def __init__(self, policy: Any, env: Any, shield: str = "pibt_swap_patient_eager", seed: int | None = None,
                  sample: bool = True) -> None:
         from sb3_sacha.evaluation.policies import check_shield, shielded
-        from sb3_sacha.sacha.policies import SACHAPolicy
 
         if shield is None:
             raise ValueError("ShieldedTeacher needs a shield")
         check_shield(shield)  # before the copy
-        source = policy if isinstance(policy, SACHAPolicy) else getattr(policy, "policy", None)
-        if not isinstance(source, SACHAPolicy):
-            raise TypeError(f"ShieldedTeacher needs a SACHA model or policy, got {type(policy).__name__}")
-        self.policy = copy.deepcopy(source)
-        self.policy.set_training_mode(False)
-        for parameter in self.policy.parameters():
-            parameter.requires_grad_(False)
-        self.sample = bool(sample)
+        super().__init__(policy, sample=sample)
         self.shield = shielded(self.policy, env, shield, seed=seed)
-        self.state: Any = None
 
     def predict(self, observation: Any, state: Any = None, episode_start: np.ndarray | None = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
