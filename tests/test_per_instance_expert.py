@@ -29,15 +29,16 @@ def venv(counts: tuple[int, ...] = (3, 5, 4), size: int = 6, steps: int = 8) -> 
 
 
 class Constant:
-    """An expert that always answers ``action`` and counts its calls."""
+    """An expert that always answers ``action``, counts its calls and returns as its state the calls so far."""
 
     def __init__(self, action: int) -> None:
-        self.action, self.calls = action, 0
+        self.action, self.calls, self.given = action, 0, []
 
     def predict(self, observation: Any, state: Any = None, episode_start: np.ndarray | None = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
         self.calls += 1
-        return np.full(len(episode_start), self.action, dtype=np.int64), None
+        self.given.append(state)
+        return np.full(len(episode_start), self.action, dtype=np.int64), self.calls
 
 
 def test_each_row_takes_its_instances_expert_and_every_expert_is_asked_every_step() -> None:
@@ -50,7 +51,8 @@ def test_each_row_takes_its_instances_expert_and_every_expert_is_asked_every_ste
         labels, state = mixed.predict(None, None, episode_start)
         assert state is None
         np.testing.assert_array_equal(labels, np.array([4, 1, 4])[env.agent_instance])
-    assert [e.calls for e in experts] == [3, 3, 3]  # the unused expert too, and each kept its own state
+    assert [e.calls for e in experts] == [3, 3, 3]  # the unused expert too
+    assert all(e.given == [None, 1, 2] for e in experts)  # each given back the state it returned
 
 
 def test_a_planner_and_a_shielded_teacher_side_by_side_label_as_each_alone() -> None:

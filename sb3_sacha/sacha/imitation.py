@@ -123,8 +123,9 @@ class ShieldedTeacher(FrozenTeacher):
 class PerInstanceExpert:
     """A DAgger expert that labels each instance of the environment with one of several experts (beyond the paper).
 
-    Every expert labels every row at every step (so each keeps its own state, e.g. a :class:`ShieldedTeacher`'s GRU
-    memory, over whole episodes); a row's label is that of its instance's expert. E.g. a shielded teacher on the
+    Every expert labels every row at every step and is given back the state it returned the step before (SB3's
+    ``predict`` protocol), so each keeps its own memory over whole episodes (a :class:`ShieldedTeacher` keeps its GRU
+    memory itself); a row's label is that of its instance's expert. E.g. a shielded teacher on the
     generated room maps, where its own execution is the better label, and PIBT + swap on the warehouse, where the
     planner's is (``benchmarks/warm_start.py --teacher-on rooms``; docs/training.md).
 
@@ -148,6 +149,7 @@ class PerInstanceExpert:
         self.env = env
         self.experts = list(experts)
         self.instance_expert = choice.astype(np.int64)
+        self.states: list[Any] = [None] * len(self.experts)
 
     def predict(self, observation: Any, state: Any = None, episode_start: np.ndarray | None = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
@@ -155,7 +157,7 @@ class PerInstanceExpert:
         row_expert = self.instance_expert[self.env.agent_instance]
         actions: np.ndarray | None = None
         for k, expert in enumerate(self.experts):
-            labels, _ = expert.predict(observation, None, episode_start, deterministic=deterministic)
+            labels, self.states[k] = expert.predict(observation, self.states[k], episode_start, deterministic=deterministic)
             labels = np.asarray(labels)
             if actions is None:
                 actions = labels.copy()
