@@ -3,6 +3,10 @@ policy executed through a CS-PIBT shield labels the learner's states, so DAgger 
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from functools import partial
+from typing import Any
+
 import numpy as np
 import pytest
 import torch as th
@@ -27,6 +31,27 @@ def parameters(module: th.nn.Module) -> list[th.Tensor]:
     return [p.detach().clone() for p in module.parameters()]
 
 
+def assert_labels_follow(teacher: FrozenTeacher, reference: Callable[..., tuple[np.ndarray, Any]], env: AgentVecEnv) -> None:
+    """Assert that ``teacher``'s labels and memory equal ``reference(obs, state, episode_start)``'s, the reference's
+    state carried by the caller, over 10 steps of random actions that pass episode restarts (torch seeded alike)."""
+    obs, state = env.reset(), None
+    episode_start = np.ones(env.num_envs, dtype=bool)
+    rng = np.random.default_rng(0)
+    restarts = 0
+    for step in range(10):
+        th.manual_seed(step)
+        labels, returned = teacher.predict(obs, None, episode_start, deterministic=True)
+        th.manual_seed(step)
+        expected, state = reference(obs, state, episode_start)
+        assert returned is None
+        np.testing.assert_array_equal(labels, expected)
+        np.testing.assert_allclose(teacher.state, state)
+        obs, _, dones, _ = env.step(rng.integers(0, 5, env.num_envs))
+        episode_start = dones.astype(bool)
+        restarts += int(episode_start.sum())
+    assert restarts  # the comparison covered a memory zeroed at a new episode
+
+
 def test_the_teacher_is_a_frozen_copy_the_warm_start_does_not_train() -> None:
     env = venv(agents=4, size=6)
     model = SACHA("AttnPolicy", env, seed=0, policy_kwargs=SMALL)
@@ -45,20 +70,7 @@ def test_labels_are_the_shields_actions_with_the_teachers_memory_carried() -> No
     model = SACHA("AttnPolicy", env, seed=0, policy_kwargs=SMALL)
     teacher = ShieldedTeacher(model, env, shield="pibt_swap_patient_eager", seed=3)
     reference = ShieldedPolicy(teacher.policy, env, seed=3, swap=True, patience=1, eager=True)
-    obs, state = env.reset(), None
-    episode_start = np.ones(env.num_envs, dtype=bool)
-    rng = np.random.default_rng(0)
-    restarts = 0
-    for _ in range(10):  # past the end of the first episodes, where the memory restarts
-        labels, returned = teacher.predict(obs, None, episode_start)
-        expected, state = reference.predict(obs, state, episode_start, deterministic=False)
-        assert returned is None
-        np.testing.assert_array_equal(labels, expected)
-        np.testing.assert_allclose(teacher.state, state)
-        obs, _, dones, _ = env.step(rng.integers(0, 5, env.num_envs))
-        episode_start = dones.astype(bool)
-        restarts += int(episode_start.sum())
-    assert restarts  # the comparison covered a memory zeroed at a new episode
+    assert_labels_follow(teacher, partial(reference.predict, deterministic=False), env)
 
 
 def off_goal_stays(teacher: ShieldedTeacher, env: AgentVecEnv) -> int:
@@ -98,22 +110,8 @@ def test_a_frozen_teachers_labels_are_the_policys_own_actions_with_its_memory_ca
     env = venv(agents=5, size=6, steps=6)
     model = SACHA("AttnPolicy", env, seed=0, policy_kwargs=SMALL)
     teacher = FrozenTeacher(model, sample=sample)
-    obs, state = env.reset(), None
-    episode_start = np.ones(env.num_envs, dtype=bool)
-    rng = np.random.default_rng(0)
-    restarts = 0
-    for step in range(10):
-        th.manual_seed(step)
-        labels, returned = teacher.predict(obs, None, episode_start, deterministic=True)  # sample=True still samples
-        th.manual_seed(step)
-        expected, state = model.policy.predict(obs, state, episode_start, deterministic=not sample)
-        assert returned is None
-        np.testing.assert_array_equal(labels, expected)
-        np.testing.assert_allclose(teacher.state, state)
-        obs, _, dones, _ = env.step(rng.integers(0, 5, env.num_envs))
-        episode_start = dones.astype(bool)
-        restarts += int(episode_start.sum())
-    assert restarts
+    # the teacher is asked for the argmax: with sample=True it still samples
+    assert_labels_follow(teacher, partial(model.policy.predict, deterministic=not sample), env)
 
 
 def test_a_frozen_teacher_samples_rather_than_takes_the_argmax() -> None:
