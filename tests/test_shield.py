@@ -11,7 +11,7 @@ from test_pibt import check_joint_step, dead_end_env, env_accepts, random_case
 from sb3_sacha import SACHA
 from sb3_sacha.baselines import GreedyPolicy, PIBTPolicy, ShieldedPolicy, greedy_actions, shield_actions
 from sb3_sacha.baselines.pibt import usable_actions
-from sb3_sacha.baselines.shield import sacha_action_probabilities
+from sb3_sacha.baselines.shield import leading_agents, sacha_action_probabilities
 from sb3_sacha.envs import AgentVecEnv, POMAPFEnv, make_pomapf, make_random_pomapf, shortest_path_distances
 from sb3_sacha.envs.config import ACTION_DELTAS, DOWN, LEFT, RIGHT, STAY, UP
 
@@ -224,11 +224,14 @@ def test_named_shields_build_their_planner_and_an_unknown_name_is_refused():
     from sb3_sacha.evaluation.rollouts import bind_policy
 
     env = dead_end_env()
-    assert SHIELDS == ("pibt", "pibt_swap", "pibt_patient", "pibt_swap_patient", "pibt_eager", "pibt_swap_patient_eager")
+    assert SHIELDS == ("pibt", "pibt_swap", "pibt_patient", "pibt_swap_patient", "pibt_eager", "pibt_swap_patient_eager",
+                       "pibt_led", "pibt_swap_patient_eager_led")
     built = {name: shielded(Downhill(env), env, name) for name in SHIELDS}
-    assert {name: (policy.swap, policy.patience, policy.eager) for name, policy in built.items()} == {
-        "pibt": (False, None, False), "pibt_swap": (True, None, False), "pibt_patient": (False, 1, False),
-        "pibt_swap_patient": (True, 1, False), "pibt_eager": (False, None, True), "pibt_swap_patient_eager": (True, 1, True)}
+    assert {name: (policy.swap, policy.patience, policy.eager, policy.leaders) for name, policy in built.items()} == {
+        "pibt": (False, None, False, 0), "pibt_swap": (True, None, False, 0), "pibt_patient": (False, 1, False, 0),
+        "pibt_swap_patient": (True, 1, False, 0), "pibt_eager": (False, None, True, 0),
+        "pibt_swap_patient_eager": (True, 1, True, 0), "pibt_led": (False, None, False, 1),
+        "pibt_swap_patient_eager_led": (True, 1, True, 1)}
     with pytest.raises(ValueError, match="unknown shield 'cbs'"):
         bind_policy(Downhill(env), env, shield="cbs")
     with pytest.raises(ValueError, match="unknown shield"):
@@ -371,3 +374,80 @@ def test_the_eager_shield_keeps_the_policys_order_of_moves_and_the_stay_of_agent
     for seed in range(5):  # sampled, agent 0 can only draw its one move left (agent 1 draws from its own 0.3 / 0.7)
         actions, _ = ShieldedPolicy(StayOrLeft(), env, seed=seed, eager=True).predict(obs, deterministic=False)
         assert actions[0] == LEFT
+
+
+# ---------------------------------------------------------------------------------------------------- leaders
+@settings(max_examples=80, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 12), count=st.integers(0, 14))
+def test_leading_agents_are_the_highest_priorities_off_their_goals(seed, n, count):
+    rng = np.random.default_rng(seed)
+    priorities = rng.integers(0, 4, size=n) + rng.random(n).round(1)  # ties happen
+    on_goal = rng.random(n) < 0.4
+    leaders = leading_agents(priorities, on_goal, count)
+    off = np.flatnonzero(~on_goal)
+    assert len(leaders) == min(count, len(off)) and len(set(leaders.tolist())) == len(leaders)
+    assert not on_goal[leaders].any()
+    rest = np.setdiff1d(off, leaders)
+    if len(leaders) and len(rest):
+        assert priorities[leaders].min() >= priorities[rest].max()
+        tied = rest[priorities[rest] == priorities[leaders].min()]
+        assert (tied > leaders[priorities[leaders] == priorities[leaders].min()].max()).all()  # ties: lower index first
+
+
+class AlwaysAway:
+    """Every agent prefers the move that takes it farthest from its goal, then the others by the same order."""
+
+    def __init__(self, env: POMAPFEnv) -> None:
+        self.env = env
+
+    def action_probabilities(self, observation, state=None, episode_start=None):
+        view = self.env.instance_views()[0]
+        grid, positions, distances = view.grid, view.positions, view.instance.distances
+        usable = usable_actions(grid, positions)
+        probs = np.zeros((len(positions), 5))
+        for i, (r, c) in enumerate(positions):
+            ahead = [distances[i, r + dr, c + dc] if usable[i, a] else -1.0 for a, (dr, dc) in enumerate(DELTAS)]
+            probs[i] = np.exp(np.array(ahead, dtype=float))
+        return probs, state
+
+
+def test_the_leader_plans_by_distance_whatever_the_policy_prefers():
+    """With ``leaders=1`` the agent of the highest priority off its goal takes PIBT's move towards its goal although
+    the policy ranks it last; every other agent keeps the policy's first choice."""
+    grid = np.zeros((5, 5), dtype=bool)
+    env = POMAPFEnv(grid, np.array([[2, 2], [0, 0], [4, 4]]), np.array([[2, 4], [0, 4], [4, 0]]), max_episode_steps=20)
+    obs, _ = env.reset()
+    shield = ShieldedPolicy(AlwaysAway(env), env, seed=0, leaders=1)
+    priorities, _ = shield.planning_inputs(env.instance_views()[0], True, None)
+    leader = int(np.argmax(priorities))
+    distances = env.instance.distances
+    actions, _ = shield.predict(obs, deterministic=True)
+    plain, _ = ShieldedPolicy(AlwaysAway(env), env, seed=0).predict(obs, deterministic=True)
+    r, c = env.positions[leader]
+    dr, dc = DELTAS[actions[leader]]
+    assert distances[leader, r + dr, c + dc] == distances[leader, r, c] - 1  # the leader heads for its goal
+    pr, pc = DELTAS[plain[leader]]
+    assert distances[leader, r + pr, c + pc] > distances[leader, r, c]  # without a leader it follows the policy away
+    others = np.arange(3) != leader
+    np.testing.assert_array_equal(actions[others], plain[others])
+
+
+@pytest.mark.parametrize("swap", [False, True])
+def test_a_leader_solves_what_an_always_staying_policy_never_would(swap):
+    """CS-PIBT keeps an always-staying policy where it is; with a leader, the agents take turns at the head of the
+    priorities and each walks to its goal, as PIBT's leader does, so the instance is solved."""
+    grid = np.zeros((5, 5), dtype=bool)
+    grid[2, 1:4] = True
+    starts, goals = np.array([[0, 0], [4, 4], [0, 4], [4, 0]]), np.array([[4, 4], [0, 0], [4, 0], [0, 4]])
+    make = lambda: POMAPFEnv(grid, starts, goals, max_episode_steps=80)  # noqa: E731
+    env = make()
+    assert run(env, ShieldedPolicy(AlwaysStay(), env, seed=0, swap=swap)) == (False, 0)
+    for seed in range(4):
+        env = make()
+        assert run(env, ShieldedPolicy(AlwaysStay(), env, seed=seed, swap=swap, leaders=1)) == (True, 0)
+
+
+@pytest.mark.parametrize("leaders", [-1, 1.5, True, "1"])
+def test_bad_leaders_are_refused(leaders):
+    with pytest.raises(ValueError, match="leaders must be a non-negative integer"):
+        ShieldedPolicy(AlwaysStay(), dead_end_env(), leaders=leaders)

@@ -131,6 +131,14 @@ def _probability_function(model: Any) -> ProbabilityFunction | None:
     return sacha_probability_function(model)
 
 
+def leading_agents(priorities: np.ndarray, on_goal: np.ndarray, count: int) -> np.ndarray:
+    """Indices of the ``count`` agents off their goals of the highest ``priorities`` (ties: the lower index first),
+    fewer when fewer are off their goals."""
+    off = np.flatnonzero(~np.asarray(on_goal, dtype=bool))
+    order = np.argsort(-np.asarray(priorities, dtype=np.float64)[off], kind="stable")
+    return off[order[:count]]
+
+
 class WaitCounter:
     """For every instance, how many steps in a row each agent has stood on the same cell off its goal.
 
@@ -182,20 +190,28 @@ class ShieldedPolicy(PrioritisedPolicy):
     :param eager: beyond CS-PIBT: the policy's probability of staying is dropped for every agent off its goal, so
         that it waits only when no move is left to it (the planner's choice, as PIBT itself never waits by choice);
         the policy still orders its moves. False (default) keeps CS-PIBT's order; the shields named ``*_eager``.
+    :param leaders: beyond CS-PIBT: in every instance, this many agents off their goals, those of the highest PIBT
+        priorities, ignore the policy and take PIBT's own order, by distance to goal. PIBT's guarantee that the agent of
+        the highest priority reaches its goal (Okumura et al., AIJ 2022) then holds for the shielded policy too, and an
+        agent the policy keeps from its goal rises in priority until it leads. 0 (default) keeps CS-PIBT; 1 is the
+        shields named ``*_led``. The policy leads every other agent.
     """
 
     def __init__(self, model: Any, env: Any, seed: int | None = None, swap: bool = False,
-                 patience: int | None = None, eager: bool = False) -> None:
+                 patience: int | None = None, eager: bool = False, leaders: int = 0) -> None:
         if not callable(getattr(model, "predict", None)) and not callable(getattr(model, "action_probabilities", None)):
             raise TypeError(f"ShieldedPolicy needs a model with predict(), got {type(model).__name__}")
         if patience is not None and (isinstance(patience, bool) or not isinstance(patience, int) or patience < 1):
             raise ValueError(f"patience must be a positive integer or None, got {patience!r}")
         if not isinstance(eager, (bool, np.bool_)):
             raise ValueError(f"eager must be True or False, got {eager!r}")
+        if isinstance(leaders, (bool, np.bool_)) or not isinstance(leaders, (int, np.integer)) or leaders < 0:
+            raise ValueError(f"leaders must be a non-negative integer, got {leaders!r}")
         self.model = model
         self.swap = bool(swap)
         self.patience = patience
         self.eager = bool(eager)
+        self.leaders = int(leaders)
         self.waits = WaitCounter()
         super().__init__(env, seed)
 
@@ -233,6 +249,8 @@ class ShieldedPolicy(PrioritisedPolicy):
                 own[~view.on_goal, STAY] = 0.0
             if self.patience is not None:  # agents kept waiting too long plan by distance, as PIBT does
                 own[self.waits(view) >= self.patience] = 0.0
+            if self.leaders:  # the highest priorities off their goals plan by distance, as PIBT's leader does
+                own[leading_agents(priorities, view.on_goal, self.leaders)] = 0.0
             return shield_actions(view.grid, view.distances, view.positions, own,
                                   priorities, rng=rng, sample=not deterministic, swap=self.swap)
 

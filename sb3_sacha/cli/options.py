@@ -209,7 +209,9 @@ def add_policy_options(parser: argparse.ArgumentParser, seed_help: str) -> None:
                                                          "pibt_patient: an agent that stood still off its goal "
                                                          "plans by distance on the next step; pibt_swap_patient: both; "
                                                          "pibt_eager: an agent off its goal waits only when no move is "
-                                                         "left to it; pibt_swap_patient_eager: all three")
+                                                         "left to it; pibt_swap_patient_eager: all three; "
+                                                         "*_led: the agent of the highest priority off its goal "
+                                                         "plans by distance, as PIBT's leader")
     parser.add_argument("--seed", type=int, default=0, help=seed_help)
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument("--deterministic", dest="deterministic", action="store_true", default=None,

@@ -45,18 +45,21 @@ __all__ = [
     "shielded",
 ]
 
-#: Safety layers ``--shield`` accepts, by name: ``(swap, patience, eager)`` of their
+#: Safety layers ``--shield`` accepts, by name: ``(swap, patience, eager, leaders)`` of their
 #: :class:`~sb3_sacha.baselines.shield.ShieldedPolicy`. CS-PIBT; CS-PIBT planned with LaCAM*'s swap operation; the patient
 #: CS-PIBT, in which an agent that stood still off its goal on the last step plans by distance (docs/baselines.md); the
 #: patient one planned with the swap operation; the eager CS-PIBT, in which an agent off its goal waits only when no move
-#: is left to it; and the eager one, patient and planned with the swap operation.
-SHIELD_SETTINGS: dict[str, tuple[bool, int | None, bool]] = {
-    "pibt": (False, None, False),
-    "pibt_swap": (True, None, False),
-    "pibt_patient": (False, 1, False),
-    "pibt_swap_patient": (True, 1, False),
-    "pibt_eager": (False, None, True),
-    "pibt_swap_patient_eager": (True, 1, True),
+#: is left to it; the eager one, patient and planned with the swap operation; and the ``*_led`` ones, in which the agent
+#: of the highest PIBT priority off its goal plans by distance, as PIBT's own leader does.
+SHIELD_SETTINGS: dict[str, tuple[bool, int | None, bool, int]] = {
+    "pibt": (False, None, False, 0),
+    "pibt_swap": (True, None, False, 0),
+    "pibt_patient": (False, 1, False, 0),
+    "pibt_swap_patient": (True, 1, False, 0),
+    "pibt_eager": (False, None, True, 0),
+    "pibt_swap_patient_eager": (True, 1, True, 0),
+    "pibt_led": (False, None, False, 1),
+    "pibt_swap_patient_eager_led": (True, 1, True, 1),
 }
 SHIELDS = tuple(SHIELD_SETTINGS)
 
@@ -70,8 +73,8 @@ def check_shield(shield: str | None) -> None:
 def shielded(policy: Any, env: Any, shield: str, seed: int | None = None) -> ShieldedPolicy:
     """``policy`` made collision-free by the shield named ``shield`` (:data:`SHIELDS`) on ``env``."""
     check_shield(shield)
-    swap, patience, eager = SHIELD_SETTINGS[shield]
-    return ShieldedPolicy(policy, env, seed=seed, swap=swap, patience=patience, eager=eager)
+    swap, patience, eager, leaders = SHIELD_SETTINGS[shield]
+    return ShieldedPolicy(policy, env, seed=seed, swap=swap, patience=patience, eager=eager, leaders=leaders)
 
 
 def baseline_names() -> tuple[str, ...]:
