@@ -225,13 +225,13 @@ def test_named_shields_build_their_planner_and_an_unknown_name_is_refused():
 
     env = dead_end_env()
     assert SHIELDS == ("pibt", "pibt_swap", "pibt_patient", "pibt_swap_patient", "pibt_eager", "pibt_swap_patient_eager",
-                       "pibt_led", "pibt_swap_patient_eager_led")
+                       "pibt_led", "pibt_swap_patient_eager_led", "pibt_led4")
     built = {name: shielded(Downhill(env), env, name) for name in SHIELDS}
     assert {name: (policy.swap, policy.patience, policy.eager, policy.leaders) for name, policy in built.items()} == {
         "pibt": (False, None, False, 0), "pibt_swap": (True, None, False, 0), "pibt_patient": (False, 1, False, 0),
         "pibt_swap_patient": (True, 1, False, 0), "pibt_eager": (False, None, True, 0),
         "pibt_swap_patient_eager": (True, 1, True, 0), "pibt_led": (False, None, False, 1),
-        "pibt_swap_patient_eager_led": (True, 1, True, 1)}
+        "pibt_swap_patient_eager_led": (True, 1, True, 1), "pibt_led4": (False, None, False, 4)}
     with pytest.raises(ValueError, match="unknown shield 'cbs'"):
         bind_policy(Downhill(env), env, shield="cbs")
     with pytest.raises(ValueError, match="unknown shield"):

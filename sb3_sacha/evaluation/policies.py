@@ -50,7 +50,8 @@ __all__ = [
 #: CS-PIBT, in which an agent that stood still off its goal on the last step plans by distance (docs/baselines.md); the
 #: patient one planned with the swap operation; the eager CS-PIBT, in which an agent off its goal waits only when no move
 #: is left to it; the eager one, patient and planned with the swap operation; and the ``*_led`` ones, in which the agent
-#: of the highest PIBT priority off its goal plans by distance, as PIBT's own leader does.
+#: of the highest PIBT priority off its goal plans by distance, as PIBT's own leader does (``pibt_led4``: the four of
+#: the highest priorities).
 SHIELD_SETTINGS: dict[str, tuple[bool, int | None, bool, int]] = {
     "pibt": (False, None, False, 0),
     "pibt_swap": (True, None, False, 0),
@@ -60,6 +61,7 @@ SHIELD_SETTINGS: dict[str, tuple[bool, int | None, bool, int]] = {
     "pibt_swap_patient_eager": (True, 1, True, 0),
     "pibt_led": (False, None, False, 1),
     "pibt_swap_patient_eager_led": (True, 1, True, 1),
+    "pibt_led4": (False, None, False, 4),
 }
 SHIELDS = tuple(SHIELD_SETTINGS)
 
