@@ -194,7 +194,7 @@ class ShieldedPolicy(PrioritisedPolicy):
         priorities, ignore the policy and take PIBT's own order, by distance to goal. PIBT's guarantee that the agent of
         the highest priority reaches its goal (Okumura et al., AIJ 2022) then holds for the shielded policy too, and an
         agent the policy keeps from its goal rises in priority until it leads. 0 (default) keeps CS-PIBT; 1 is the
-        shields named ``*_led``. The policy leads every other agent.
+        shields named ``*_led``, 4 the shield ``pibt_led4``. The policy leads every other agent.
     """
 
     def __init__(self, model: Any, env: Any, seed: int | None = None, swap: bool = False,
