@@ -225,13 +225,16 @@ def test_named_shields_build_their_planner_and_an_unknown_name_is_refused():
 
     env = dead_end_env()
     assert SHIELDS == ("pibt", "pibt_swap", "pibt_patient", "pibt_swap_patient", "pibt_eager", "pibt_swap_patient_eager",
-                       "pibt_led", "pibt_swap_patient_eager_led", "pibt_led4")
+                       "pibt_led", "pibt_swap_patient_eager_led", "pibt_led4", "pibt_led4_half")
     built = {name: shielded(Downhill(env), env, name) for name in SHIELDS}
-    assert {name: (policy.swap, policy.patience, policy.eager, policy.leaders) for name, policy in built.items()} == {
-        "pibt": (False, None, False, 0), "pibt_swap": (True, None, False, 0), "pibt_patient": (False, 1, False, 0),
-        "pibt_swap_patient": (True, 1, False, 0), "pibt_eager": (False, None, True, 0),
-        "pibt_swap_patient_eager": (True, 1, True, 0), "pibt_led": (False, None, False, 1),
-        "pibt_swap_patient_eager_led": (True, 1, True, 1), "pibt_led4": (False, None, False, 4)}
+    settings_of = {name: (policy.swap, policy.patience, policy.eager, policy.leaders, policy.leader_share)
+                   for name, policy in built.items()}
+    assert settings_of == {
+        "pibt": (False, None, False, 0, None), "pibt_swap": (True, None, False, 0, None),
+        "pibt_patient": (False, 1, False, 0, None), "pibt_swap_patient": (True, 1, False, 0, None),
+        "pibt_eager": (False, None, True, 0, None), "pibt_swap_patient_eager": (True, 1, True, 0, None),
+        "pibt_led": (False, None, False, 1, None), "pibt_swap_patient_eager_led": (True, 1, True, 1, None),
+        "pibt_led4": (False, None, False, 4, None), "pibt_led4_half": (False, None, False, 4, 0.5)}
     with pytest.raises(ValueError, match="unknown shield 'cbs'"):
         bind_policy(Downhill(env), env, shield="cbs")
     with pytest.raises(ValueError, match="unknown shield"):
@@ -394,6 +397,19 @@ def test_leading_agents_are_the_highest_priorities_off_their_goals(seed, n, coun
         assert (tied > leaders[priorities[leaders] == priorities[leaders].min()].max()).all()  # ties: lower index first
 
 
+@settings(max_examples=80, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 12), count=st.integers(1, 14),
+       share=st.floats(0.01, 1.0, allow_nan=False))
+def test_a_leader_share_caps_the_leaders_at_that_share_of_the_agents_off_their_goals(seed, n, count, share):
+    rng = np.random.default_rng(seed)
+    priorities = rng.integers(0, 4, size=n) + rng.random(n).round(1)
+    on_goal = rng.random(n) < 0.4
+    off = int((~on_goal).sum())
+    capped = leading_agents(priorities, on_goal, count, share)
+    assert len(capped) == (min(count, max(1, int(np.floor(share * off)))) if off else 0)
+    np.testing.assert_array_equal(capped, leading_agents(priorities, on_goal, count)[:len(capped)])  # the top ones
+
+
 class AlwaysAway:
     """Every agent prefers the move that takes it farthest from its goal, then the others by the same order."""
 
@@ -451,3 +467,32 @@ def test_a_leader_solves_what_an_always_staying_policy_never_would(swap):
 def test_bad_leaders_are_refused(leaders):
     with pytest.raises(ValueError, match="leaders must be a non-negative integer"):
         ShieldedPolicy(AlwaysStay(), dead_end_env(), leaders=leaders)
+
+
+def test_a_leader_share_leaves_the_policy_half_of_the_agents_off_their_goals():
+    """With four leaders and two agents off their goals, both plan by distance; capped at half of them, only the one
+    of the higher priority does and the other keeps the policy's move away from its goal."""
+    grid = np.zeros((5, 5), dtype=bool)
+    env = POMAPFEnv(grid, np.array([[2, 2], [0, 0]]), np.array([[2, 4], [0, 4]]), max_episode_steps=20)
+    obs, _ = env.reset()
+    distances = env.instance.distances
+
+    def heads_home(actions):
+        return [distances[i, r + DELTAS[a][0], c + DELTAS[a][1]] < distances[i, r, c]
+                for i, ((r, c), a) in enumerate(zip(env.positions, actions))]
+
+    full = ShieldedPolicy(AlwaysAway(env), env, seed=0, leaders=4)
+    assert heads_home(full.predict(obs, deterministic=True)[0]) == [True, True]
+    half = ShieldedPolicy(AlwaysAway(env), env, seed=0, leaders=4, leader_share=0.5)
+    priorities, _ = half.planning_inputs(env.instance_views()[0], True, None)
+    leader = int(np.argmax(priorities))
+    assert heads_home(half.predict(obs, deterministic=True)[0]) == [i == leader for i in range(2)]
+
+
+@pytest.mark.parametrize("leader_share, leaders, message", [
+    (0.0, 4, "leader_share must be a number in"), (1.5, 4, "leader_share must be a number in"),
+    (float("nan"), 4, "leader_share must be a number in"), (True, 4, "leader_share must be a number in"),
+    ("0.5", 4, "leader_share must be a number in"), (0.5, 0, "leader_share needs leaders > 0")])
+def test_bad_leader_shares_are_refused(leader_share, leaders, message):
+    with pytest.raises(ValueError, match=message):
+        ShieldedPolicy(AlwaysStay(), dead_end_env(), leaders=leaders, leader_share=leader_share)

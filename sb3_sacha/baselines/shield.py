@@ -131,10 +131,16 @@ def _probability_function(model: Any) -> ProbabilityFunction | None:
     return sacha_probability_function(model)
 
 
-def leading_agents(priorities: np.ndarray, on_goal: np.ndarray, count: int) -> np.ndarray:
+def leading_agents(priorities: np.ndarray, on_goal: np.ndarray, count: int, share: float | None = None) -> np.ndarray:
     """Indices of the ``count`` agents off their goals of the highest ``priorities`` (ties: the lower index first),
-    fewer when fewer are off their goals."""
+    fewer when fewer are off their goals.
+
+    :param share: if given, at most this share of the agents off their goals lead (rounded down), but at least one
+        while any is off its goal.
+    """
     off = np.flatnonzero(~np.asarray(on_goal, dtype=bool))
+    if share is not None:
+        count = min(count, max(1, int(np.floor(share * len(off)))))
     order = np.argsort(-np.asarray(priorities, dtype=np.float64)[off], kind="stable")
     return off[order[:count]]
 
@@ -195,10 +201,17 @@ class ShieldedPolicy(PrioritisedPolicy):
         the highest priority reaches its goal (Okumura et al., AIJ 2022) then holds for the shielded policy too, and an
         agent the policy keeps from its goal rises in priority until it leads. 0 (default) keeps CS-PIBT; 1 is the
         shields named ``*_led``, 4 the shield ``pibt_led4``. The policy leads every other agent.
+    :param leader_share: with ``leaders``: at most this share of the agents off their goals lead (rounded down, at
+        least one while any is off its goal). None (default): always ``leaders`` of them. 0.5 with ``leaders=4`` is the
+        shield ``pibt_led4_half``: at least as many agents follow the policy as lead, so the last few agents off their
+        goals are not all planned by distance, which can leave two of them in PIBT's standing deadlock at a dead end
+        (the one outside, of the higher priority, waits for the one inside, which has no other way out;
+        docs/baselines.md).
     """
 
     def __init__(self, model: Any, env: Any, seed: int | None = None, swap: bool = False,
-                 patience: int | None = None, eager: bool = False, leaders: int = 0) -> None:
+                 patience: int | None = None, eager: bool = False, leaders: int = 0,
+                 leader_share: float | None = None) -> None:
         if not callable(getattr(model, "predict", None)) and not callable(getattr(model, "action_probabilities", None)):
             raise TypeError(f"ShieldedPolicy needs a model with predict(), got {type(model).__name__}")
         if patience is not None and (isinstance(patience, bool) or not isinstance(patience, int) or patience < 1):
@@ -207,11 +220,18 @@ class ShieldedPolicy(PrioritisedPolicy):
             raise ValueError(f"eager must be True or False, got {eager!r}")
         if isinstance(leaders, (bool, np.bool_)) or not isinstance(leaders, (int, np.integer)) or leaders < 0:
             raise ValueError(f"leaders must be a non-negative integer, got {leaders!r}")
+        if leader_share is not None:
+            numeric = isinstance(leader_share, (int, float, np.integer, np.floating))
+            if isinstance(leader_share, (bool, np.bool_)) or not numeric or not 0.0 < float(leader_share) <= 1.0:
+                raise ValueError(f"leader_share must be a number in (0, 1] or None, got {leader_share!r}")
+            if not leaders:
+                raise ValueError("leader_share needs leaders > 0: it caps how many of the leaders lead")
         self.model = model
         self.swap = bool(swap)
         self.patience = patience
         self.eager = bool(eager)
         self.leaders = int(leaders)
+        self.leader_share = None if leader_share is None else float(leader_share)
         self.waits = WaitCounter()
         super().__init__(env, seed)
 
@@ -250,7 +270,7 @@ class ShieldedPolicy(PrioritisedPolicy):
             if self.patience is not None:  # agents kept waiting too long plan by distance, as PIBT does
                 own[self.waits(view) >= self.patience] = 0.0
             if self.leaders:  # the highest priorities off their goals plan by distance, as PIBT's leader does
-                own[leading_agents(priorities, view.on_goal, self.leaders)] = 0.0
+                own[leading_agents(priorities, view.on_goal, self.leaders, self.leader_share)] = 0.0
             return shield_actions(view.grid, view.distances, view.positions, own,
                                   priorities, rng=rng, sample=not deterministic, swap=self.swap)
 

@@ -212,7 +212,8 @@ def add_policy_options(parser: argparse.ArgumentParser, seed_help: str) -> None:
                                                          "left to it; pibt_swap_patient_eager: all three; "
                                                          "*_led: the agent of the highest priority off its goal "
                                                          "plans by distance, as PIBT's leader (pibt_led4: the four "
-                                                         "highest)")
+                                                         "highest; pibt_led4_half: as many, at most half of the "
+                                                         "agents off their goals)")
     parser.add_argument("--seed", type=int, default=0, help=seed_help)
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument("--deterministic", dest="deterministic", action="store_true", default=None,

@@ -45,23 +45,24 @@ __all__ = [
     "shielded",
 ]
 
-#: Safety layers ``--shield`` accepts, by name: ``(swap, patience, eager, leaders)`` of their
+#: Safety layers ``--shield`` accepts, by name: ``(swap, patience, eager, leaders, leader_share)`` of their
 #: :class:`~sb3_sacha.baselines.shield.ShieldedPolicy`. CS-PIBT; CS-PIBT planned with LaCAM*'s swap operation; the patient
 #: CS-PIBT, in which an agent that stood still off its goal on the last step plans by distance (docs/baselines.md); the
 #: patient one planned with the swap operation; the eager CS-PIBT, in which an agent off its goal waits only when no move
-#: is left to it; the eager one, patient and planned with the swap operation; and the ``*_led`` ones, in which the agent
+#: is left to it; the eager one, patient and planned with the swap operation; and the ``*_led*`` ones, in which the agent
 #: of the highest PIBT priority off its goal plans by distance, as PIBT's own leader does (``pibt_led4``: the four of
-#: the highest priorities).
-SHIELD_SETTINGS: dict[str, tuple[bool, int | None, bool, int]] = {
-    "pibt": (False, None, False, 0),
-    "pibt_swap": (True, None, False, 0),
-    "pibt_patient": (False, 1, False, 0),
-    "pibt_swap_patient": (True, 1, False, 0),
-    "pibt_eager": (False, None, True, 0),
-    "pibt_swap_patient_eager": (True, 1, True, 0),
-    "pibt_led": (False, None, False, 1),
-    "pibt_swap_patient_eager_led": (True, 1, True, 1),
-    "pibt_led4": (False, None, False, 4),
+#: the highest priorities; ``pibt_led4_half``: as many, but never more than half of the agents off their goals).
+SHIELD_SETTINGS: dict[str, tuple[bool, int | None, bool, int, float | None]] = {
+    "pibt": (False, None, False, 0, None),
+    "pibt_swap": (True, None, False, 0, None),
+    "pibt_patient": (False, 1, False, 0, None),
+    "pibt_swap_patient": (True, 1, False, 0, None),
+    "pibt_eager": (False, None, True, 0, None),
+    "pibt_swap_patient_eager": (True, 1, True, 0, None),
+    "pibt_led": (False, None, False, 1, None),
+    "pibt_swap_patient_eager_led": (True, 1, True, 1, None),
+    "pibt_led4": (False, None, False, 4, None),
+    "pibt_led4_half": (False, None, False, 4, 0.5),
 }
 SHIELDS = tuple(SHIELD_SETTINGS)
 
@@ -75,8 +76,9 @@ def check_shield(shield: str | None) -> None:
 def shielded(policy: Any, env: Any, shield: str, seed: int | None = None) -> ShieldedPolicy:
     """``policy`` made collision-free by the shield named ``shield`` (:data:`SHIELDS`) on ``env``."""
     check_shield(shield)
-    swap, patience, eager, leaders = SHIELD_SETTINGS[shield]
-    return ShieldedPolicy(policy, env, seed=seed, swap=swap, patience=patience, eager=eager, leaders=leaders)
+    swap, patience, eager, leaders, leader_share = SHIELD_SETTINGS[shield]
+    return ShieldedPolicy(policy, env, seed=seed, swap=swap, patience=patience, eager=eager, leaders=leaders,
+                          leader_share=leader_share)
 
 
 def baseline_names() -> tuple[str, ...]:
