@@ -25,6 +25,7 @@ Choices, where the paper leaves room:
 
 from __future__ import annotations
 
+import numbers
 import sys
 from collections.abc import Callable
 from typing import Any, Protocol
@@ -221,8 +222,7 @@ class ShieldedPolicy(PrioritisedPolicy):
         if isinstance(leaders, (bool, np.bool_)) or not isinstance(leaders, (int, np.integer)) or leaders < 0:
             raise ValueError(f"leaders must be a non-negative integer, got {leaders!r}")
         if leader_share is not None:
-            numeric = isinstance(leader_share, (int, float, np.integer, np.floating))
-            if isinstance(leader_share, (bool, np.bool_)) or not numeric or not 0.0 < float(leader_share) <= 1.0:
+            if isinstance(leader_share, bool) or not isinstance(leader_share, numbers.Real) or not 0.0 < leader_share <= 1.0:
                 raise ValueError(f"leader_share must be a number in (0, 1] or None, got {leader_share!r}")
             if not leaders:
                 raise ValueError("leader_share needs leaders > 0: it caps how many of the leaders lead")
