@@ -64,8 +64,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--markdown", type=Path, metavar="FILE.md", help="write the results table as markdown")
     parser.add_argument("--figure", type=Path, metavar="FILE.png", help="success-rate figure like the paper's Fig. 2")
     parser.add_argument("--workers", type=positive_int, default=1, help="processes, settings split among them (default: 1)")
-    add_policy_options(parser, "seed of stochastic policies and tie breaks; each setting derives its own from it and "
-                       "from its map and agents (default: 0)")
+    add_policy_options(parser, "non-negative seed of stochastic policies and tie breaks; each setting derives its own "
+                       "from it and from its map and agents (default: 0)")
     add_env_options(parser)
     parser.add_argument("--from-json", type=Path, nargs="+", metavar="FILE",
                         help="run nothing: report the results of earlier --out files (table, --markdown, --figure)")

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from sb3_sacha.cli.demo_training import PROG, check_training_demo, training_demo
-from sb3_sacha.cli.options import OneLineParser, UsageError, run_command, write_or_keep
+from sb3_sacha.cli.options import OneLineParser, UsageError, non_negative_int, run_command, write_or_keep
 from sb3_sacha.common.atomic import check_writable
 from sb3_sacha.envs.maps import MAPS_PATH_ENV, find_scen_files, load_map, read_scen, resolve_data_file
 from sb3_sacha.envs.pictures import check_picture_format, save_episode
@@ -82,7 +82,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--agents", type=int, default=None, help="number of agents (default: 16; 4 with --train)")
     parser.add_argument("--max-steps", type=int, default=None,
                         help="episode step limit (default: the paper's, 256 or 512 on warehouse; 64 with --train)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the sampled actions, the maps and the instances")
+    parser.add_argument("--seed", type=non_negative_int, default=0,
+                        help="non-negative seed of the sampled actions, the maps and the instances")
     parser.add_argument("--cell-size", type=int, default=None,
                         help="pixels per cell in the picture (default: 6; 16 with --train)")
     parser.add_argument("--out", default=None,

@@ -214,7 +214,7 @@ def add_policy_options(parser: argparse.ArgumentParser, seed_help: str) -> None:
                                                          "plans by distance, as PIBT's leader (pibt_led4: the four "
                                                          "highest; pibt_led4_half: as many, at most half of the "
                                                          "agents off their goals)")
-    parser.add_argument("--seed", type=int, default=0, help=seed_help)
+    parser.add_argument("--seed", type=non_negative_int, default=0, help=seed_help)
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument("--deterministic", dest="deterministic", action="store_true", default=None,
                       help="a model takes its most probable actions (the argmax)")

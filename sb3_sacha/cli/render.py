@@ -50,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--cell-size", type=positive_int, default=12, help="pixels per cell (default: 12)")
     parser.add_argument("--fps", type=positive_float, default=4.0, help="GIF frames per second (default: 4)")
     parser.add_argument("--no-trails", dest="trails", action="store_false", help="do not draw the agents' trails")
-    add_policy_options(parser, "seed of the random instance and stochastic policies (default: 0)")
+    add_policy_options(parser, "non-negative seed of the random instance and stochastic policies (default: 0)")
     add_env_options(parser)
     return parser
 
