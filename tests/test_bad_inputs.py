@@ -319,6 +319,8 @@ CASES = [
          lambda c: render(c, "--agents", "4", "--out", "/proc/e.gif")),
     Case("render-agents-zero", "zero agents", "`render --agents 0`",
          lambda c: render(c, "--agents", "0", "--out", str(c.tmp / "e.gif"))),
+    Case("render-crowded", "more agents than the map's free cells", "`render --map random-32-32-10 --agents 5000`",
+         lambda c: render(c, "--agents", "5000", "--out", str(c.tmp / "e.gif"))),
     Case("render-seed-negative", "a negative seed", "`render --seed -1`",
          lambda c: render(c, "--agents", "4", "--seed", "-1", "--out", str(c.tmp / "e.gif"))),
     Case("render-fov-range", "a field of view of an agent that does not exist", "`render --agents 4 --fov 9`",

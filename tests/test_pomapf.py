@@ -295,10 +295,22 @@ def test_bad_arguments_raise_value_errors(kwargs: dict, match: str) -> None:
         POMAPFEnv(np.zeros((3, 3), dtype=bool), **kwargs)
 
 
-def test_more_agents_than_free_cells_is_an_error() -> None:
-    env = POMAPFEnv(np.array([[False, True], [True, True]]), num_agents=2)
+def test_more_agents_than_free_cells_is_an_error_at_construction() -> None:
+    with pytest.raises(ValueError, match="num_agents=2 exceeds the 1 free cells"):
+        POMAPFEnv(np.array([[False, True], [True, True]]), num_agents=2)
+    POMAPFEnv(np.array([[False, False], [True, True]]), num_agents=2).reset()  # as many agents as free cells
+
+
+def test_a_sampled_grid_too_small_is_an_error_at_reset() -> None:
+    env = POMAPFEnv(lambda rng: np.array([[False, True], [True, True]]), num_agents=2)
     with pytest.raises(ValueError, match="free cells"):
         env.reset()
+
+
+@pytest.mark.parametrize("seed", [-1, 1.5, True, "0"])
+def test_a_bad_seed_is_an_error_at_construction(seed: object) -> None:
+    with pytest.raises(ValueError, match="POMAPFEnv: seed"):
+        POMAPFEnv(np.zeros((3, 3), dtype=bool), num_agents=2, seed=seed)
 
 
 def test_bad_actions_raise() -> None:

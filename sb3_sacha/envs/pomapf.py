@@ -122,6 +122,10 @@ class POMAPFEnv(gym.Env):
         if num_agents is None:
             raise ValueError("num_agents must be a positive integer when no instance is given, got None")
         self.num_agents = _check_int("num_agents", num_agents, 1)
+        if self._fixed_instance is None and not callable(self._map_source):
+            free = int((~self._map_source).sum())
+            if free < self.num_agents:
+                raise ValueError(f"POMAPFEnv: num_agents={self.num_agents} exceeds the {free} free cells of the grid")
         self._layout = RowLayout([self.num_agents])
         self.fov_size = _check_int("fov_size", fov_size, 3)
         self.num_neighbors = _check_int("num_neighbors", num_neighbors, 1)
@@ -134,7 +138,7 @@ class POMAPFEnv(gym.Env):
         self._batch = BatchedEpisodes(self.fov_size, self.num_neighbors, heuristic_norm, vertex_conflicts)  # odd L, rules
         self._index = 0  # of this environment's instance in ``_batch``
         self._attached = False
-        self._initial_seed = seed
+        self._initial_seed = None if seed is None else _check_int("seed", seed, 0)
         self._needs_reset = True
         n = self.num_agents
         per_agent = cast("dict[str, spaces.Box]", agent_observation_space(self.num_neighbors, self.fov_size, n))
