@@ -104,15 +104,17 @@ ELSEWHERE = ("expert", "anchor")
 FIELDS = ("wall_s", "agent_steps", "beta", "loss", "accuracy", "train_success", "episodes")
 
 
-def make_env(seed: int, hurl_lambda: float = 0.1, pool: str = "crowd", heuristic_norm: str = "relative") -> AgentVecEnv:
+def make_env(seed: int, hurl_lambda: float = 0.1, pool: str = "crowd", heuristic_norm: str = "relative",
+             num_neighbors: int = 3) -> AgentVecEnv:
     """The AgentVecEnv of the pool named ``pool`` (:data:`POOLS`), seeded; ``hurl_lambda`` is Eq. 1's lambda (1: no
-    shaping), ``heuristic_norm`` the observation's heuristic channel (docs/environment.md)."""
+    shaping), ``heuristic_norm`` the observation's heuristic channel (docs/environment.md), ``num_neighbors`` its
+    slots K (the paper's 3; 1: the agent's own heuristic only)."""
 
     def builder(task: tuple[str | int | RoomMapSampler, float | None, int, int]):
         source, density, agents, limit = task
         grid = RandomGridSampler(int(source), density) if density is not None else source  # type: ignore[arg-type]
         return lambda: POMAPFEnv(grid, num_agents=agents, max_episode_steps=limit, hurl_lambda=hurl_lambda,
-                                 heuristic_norm=heuristic_norm)
+                                 heuristic_norm=heuristic_norm, num_neighbors=num_neighbors)
 
     if pool not in POOLS:
         raise ValueError(f"pool {pool!r}: expected one of {sorted(POOLS)}")
@@ -167,6 +169,9 @@ def main() -> None:
     parser.add_argument("--elsewhere", default="expert", choices=ELSEWHERE,
                         help="with --teacher-on rooms, the labels of the other instances: --expert's, or the teacher's "
                              "own sampled actions unshielded (anchor: FrozenTeacher, keeping the policy as it was there)")
+    parser.add_argument("--num-neighbors", type=int, default=3, choices=(1, 2, 3),
+                        help="the observation's slots K, the agent's own included (every sitting; the paper's 3, "
+                             "1 for the ablation of the neighbours' heuristic maps)")
     parser.add_argument("--labels", default="expert", choices=LABEL_RULES,
                         help="a row's label: the expert's action, or every action with the same outcome "
                              "(outcome_equivalent: an agent kept behind a kept agent may push towards its goal)")
@@ -189,7 +194,8 @@ def main() -> None:
         parser.error(f"--teacher: {error}")
     norm = sitting_heuristic_norm(args.heuristic_norm, args.out, init)
     print(f"heuristic_norm {norm}", flush=True)
-    checkpoint, venv, model = open_sitting(args, partial(make_env, pool=args.pool, heuristic_norm=norm))
+    checkpoint, venv, model = open_sitting(args, partial(make_env, pool=args.pool, heuristic_norm=norm,
+                                                         num_neighbors=args.num_neighbors))
     if model is not None:
         print(f"resuming {checkpoint} at {model.pretrain_timesteps} agent-steps", flush=True)
     elif args.init:
