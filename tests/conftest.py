@@ -7,6 +7,7 @@ clone needs nothing beside it; ``$SB3_SACHA_MAPS`` / ``$SB3_SACHA_SCENS`` (their
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -14,6 +15,24 @@ import pytest
 from sb3_sacha.envs.maps import MAPS_PATH_ENV, SCEN_PATH_ENV, SHIPPED_MAPS_DIR, SHIPPED_SCEN_DIR
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _temporary_files_in_pytest(tmp_path_factory):
+    """The system's temporary folder, for the tests and their subprocesses, inside pytest's own (cleaned) folders.
+
+    The fallback files of failed saves (``keep_in_temp``) and SB3's logger folders would otherwise pile up in /tmp.
+    """
+    folder = str(tmp_path_factory.mktemp("tempdir"))
+    saved_tempdir, saved_env = tempfile.tempdir, os.environ.get("TMPDIR")
+    tempfile.tempdir = folder
+    os.environ["TMPDIR"] = folder
+    yield folder
+    tempfile.tempdir = saved_tempdir
+    if saved_env is None:
+        os.environ.pop("TMPDIR", None)
+    else:
+        os.environ["TMPDIR"] = saved_env
 
 
 def _env_dir(env_var: str, default: Path) -> Path:
