@@ -11,7 +11,8 @@ The third form continues DAgger from a trained model (a zip or a shipped model's
 PIBT with LaCAM*'s swap operation; the expert's share is then the constant ``--beta``. The last one takes a trained
 model itself, frozen and executed through ``--teacher-shield`` (``ShieldedTeacher``), as the expert: the recipe of the
 shipped ``sacha``'s last phase (30 minutes: ``--hours 0.5``). With ``--teacher-on rooms`` the teacher labels only the
-pool's generated room maps and ``--expert`` the other instances (``PerInstanceExpert``).
+pool's generated room maps and ``--expert`` the other instances (``PerInstanceExpert``). A new actor has the
+``compact`` widths unless ``--preset paper`` asks for the authors' (on the GPU when torch sees one).
 
 The training task is a fixed pool of instances (random 32 x 32 and 64 x 64 maps of density 0.1-0.2 and the
 MovingAI warehouse map, 16-64 agents, random starts and goals at every episode; ``TASK_POOL``; ``--pool`` names
@@ -46,6 +47,7 @@ from sb3_sacha.sacha.imitation import (
     ShieldedTeacher,
     make_expert,
 )
+from sb3_sacha.sacha.policies import PRESETS
 
 #: (map, density or None for a MovingAI map, agents, step limit) of every instance of the training pool
 TASK_POOL: list[tuple[str | int, float | None, int, int]] = [
@@ -123,6 +125,24 @@ def make_env(seed: int, hurl_lambda: float = 0.1, pool: str = "crowd", heuristic
     return venv
 
 
+def new_actor_kwargs(preset: str | None) -> dict:
+    """The ``policy_kwargs`` of a new actor: the network widths ``preset`` (:data:`PRESETS`; ``"compact"`` when None)
+    and the shipped models' recipe of one memory per agent (the library's default is now per slot)."""
+    return {"preset": preset or "compact", "features_extractor_kwargs": {"slot_memory": "own_slot"}}
+
+
+def check_preset(given: str | None, init: str | None, resumed: SACHA | None) -> str | None:
+    """Why ``--preset given`` cannot apply to this sitting (None when it can): a model continued, with ``--init`` or
+    from the run's checkpoint, keeps the widths it was trained with."""
+    if given is None:
+        return None
+    if init:
+        return f"--preset {given}: --init's model keeps the widths it was trained with"
+    if resumed is not None and resumed.policy.preset != given:
+        return f"--preset {given}: the run's checkpoint has the {resumed.policy.preset!r} widths"
+    return None
+
+
 class Progress(SittingCallback):
     """Checkpoint and one CSV line every ``interval_s`` seconds of wall clock; stop at ``deadline``."""
 
@@ -175,6 +195,9 @@ def main() -> None:
     parser.add_argument("--labels", default="expert", choices=LABEL_RULES,
                         help="a row's label: the expert's action, or every action with the same outcome "
                              "(outcome_equivalent: an agent kept behind a kept agent may push towards its goal)")
+    parser.add_argument("--preset", default=None, choices=sorted(PRESETS),
+                        help="a new actor's network widths (policies.PRESETS; default compact; paper: the authors' "
+                             "widths, about 50 x slower a forward pass on a CPU, for a GPU)")
     args = parser.parse_args()
     if args.init and args.beta is None:
         parser.error("--init needs --beta: the schedule of --schedule starts from a new actor")
@@ -184,6 +207,8 @@ def main() -> None:
         parser.error("--elsewhere needs --teacher-on rooms")
     if args.reobserve and not (args.init and args.heuristic_norm):
         parser.error("--reobserve needs --init and --heuristic-norm")
+    if (problem := check_preset(args.preset, args.init, None)) is not None:
+        parser.error(problem)
     try:
         init = resolve_model(args.init) if args.init else None
     except ValueError as error:
@@ -196,6 +221,8 @@ def main() -> None:
     print(f"heuristic_norm {norm}", flush=True)
     checkpoint, venv, model = open_sitting(args, partial(make_env, pool=args.pool, heuristic_norm=norm,
                                                          num_neighbors=args.num_neighbors))
+    if (problem := check_preset(args.preset, None, model)) is not None:
+        parser.error(problem)
     if model is not None:
         print(f"resuming {checkpoint} at {model.pretrain_timesteps} agent-steps", flush=True)
     elif args.init:
@@ -203,9 +230,8 @@ def main() -> None:
         model = SACHA.load(init, env=venv, custom_objects=relabel)
         print(f"continuing {args.init} at {model.pretrain_timesteps} agent-steps of DAgger", flush=True)
     else:
-        # the shipped models' recipe: one memory per agent (the library's default is now per slot)
-        own_slot = {"features_extractor_kwargs": {"slot_memory": "own_slot"}}
-        model = SACHA(args.policy, venv, seed=args.seed, policy_kwargs=own_slot)
+        model = SACHA(args.policy, venv, seed=args.seed, policy_kwargs=new_actor_kwargs(args.preset))
+        print(f"a new {args.policy} of the {model.policy.preset!r} widths on {model.device}", flush=True)
     wall_offset = float(getattr(model, "wall_clock_s", 0.0))
     deadline = time.time() + args.hours * 3600
     progress = Progress(args.out, args.checkpoint_minutes * 60, deadline, wall_offset)

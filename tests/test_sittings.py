@@ -197,3 +197,21 @@ def test_a_sittings_heuristic_norm_is_the_given_one_else_the_checkpoints_else_th
     assert sitting_heuristic_norm("global", out, tmp_path / "m.zip") == "global"  # named: the load then checks it
     small_model().save(out / "checkpoint.zip")  # a resumed sitting: its own checkpoint's (relative) wins
     assert sitting_heuristic_norm(None, out, tmp_path / "m.zip") == "relative"
+
+
+def test_the_warm_starts_preset_sets_a_new_actors_widths_and_a_continued_model_keeps_its_own(tmp_path: Path) -> None:
+    from warm_start import check_preset, new_actor_kwargs
+
+    venv = AgentVecEnv([lambda: make_pomapf("POMAPF-v0", num_agents=2, map_size=6, density=0.1, max_episode_steps=8)])
+    wide = SACHA("AttnPolicy", venv, buffer_size=100, seed=0, policy_kwargs=new_actor_kwargs("paper"))
+    narrow = SACHA("AttnPolicy", venv, buffer_size=100, seed=0, policy_kwargs=new_actor_kwargs(None))
+    assert (wide.policy.preset, narrow.policy.preset) == ("paper", "compact")
+    assert wide.policy.features_extractor_kwargs["channels"] == 128 > narrow.policy.features_extractor_kwargs["channels"]
+    assert wide.policy.features_extractor_kwargs["slot_memory"] == "own_slot"  # the shipped models' memory, both widths
+    assert sum(p.numel() for p in wide.policy.parameters()) > 4 * sum(p.numel() for p in narrow.policy.parameters())
+    narrow.save(tmp_path / "m.zip")
+    resumed = SACHA.load(tmp_path / "m.zip", env=venv)
+    assert check_preset(None, None, resumed) is None and check_preset("compact", None, resumed) is None
+    assert "'compact' widths" in check_preset("paper", None, resumed)
+    assert "--init" in check_preset("paper", "sacha", None)
+    assert check_preset("paper", None, None) is None  # a new actor takes any preset
