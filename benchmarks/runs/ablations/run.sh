@@ -9,13 +9,7 @@ PY=.venv/bin/python
 CLONE=benchmarks/runs/sacha_warm_start/checkpoint.zip
 TOTAL=2000000  # agent-steps of each run: 2,777 gradient steps on the pool's 360 agents, the actor training from 500
 name=$1
-case $name in
-  base) flags=() ;;
-  expected) flags=(--actor-loss expected) ;;
-  independent_critic) flags=(--critic-scope own) ;;
-  no_hurl) flags=(--hurl-lambda 1.0) ;;
-  *) echo "unknown ablation $name" >&2; exit 2 ;;
-esac
+source benchmarks/runs/ablations/settings.sh "$name"
 mkdir -p $R/$name
 steps() { [ -f $R/$name/progress.csv ] && tail -1 $R/$name/progress.csv | cut -d, -f2 || echo 0; }
 if [ "$(steps)" -lt $TOTAL ]; then
