@@ -19,7 +19,8 @@ from sb3_sacha import SACHA, AgentVecEnv
 from sb3_sacha.cli.benchmark import main, progress_path
 from sb3_sacha.common.curriculum import Curriculum
 from sb3_sacha.envs import make_pomapf
-from sb3_sacha.evaluation import runner
+from sb3_sacha.evaluation import rollouts, runner
+from sb3_sacha.evaluation.rollouts import run_episode
 from sb3_sacha.pretrained import PRETRAINED, pretrained_path
 from sb3_sacha.sacha.safe_load import UnsafeModelError, check_model_file, describe_pickle
 
@@ -154,6 +155,35 @@ def test_setting_seeds_come_from_the_setting() -> None:
     assert runner.setting_seed(setting, 0) != runner.setting_seed(runner.Setting(MAP, Path("m.map"), 8, (), 8), 0)
     assert runner.setting_seed(setting, 1) != runner.setting_seed(setting, 0)
     assert runner.setting_seed(setting, None) is None
+
+
+# ------------------------------------------------------------------ a step limit costs only the steps taken
+class RandomRecorder:
+    """Random moves, the rows' positions recorded at each call (what the rollout's paths must hold)."""
+
+    def __init__(self, seed: int) -> None:
+        self.rng, self.seen = np.random.default_rng(seed), []
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        self.seen.append(np.asarray(obs["position"]).copy())
+        return self.rng.integers(0, 5, size=len(obs["position"])), state
+
+
+def test_a_huge_step_limit_runs_in_the_memory_of_the_steps_taken() -> None:
+    env = make_pomapf("POMAPF-v0", num_agents=3, map_size=8, density=0.0, max_episode_steps=10**13)
+    episode = run_episode("pibt", env, seed=0)  # the whole limit as one buffer would be 2.4 * 10^14 bytes
+    assert episode.env_metrics["success"]
+    assert episode.paths.shape[1] == episode.env_metrics["steps"] + 1
+
+
+def test_paths_past_the_first_buffer_keep_every_step() -> None:
+    env = make_pomapf("POMAPF-v0", num_agents=3, map_size=8, density=0.1, max_episode_steps=2600)
+    recorder = RandomRecorder(0)
+    episode = run_episode(recorder, env, seed=0)
+    steps = episode.paths.shape[1] - 1
+    assert steps > rollouts._FIRST_CHUNK * 2, "the random walk must outlast two buffers"
+    recorded = np.stack(recorder.seen)  # the positions before each step: steps 0 .. steps - 1
+    assert np.array_equal(episode.paths[:, :steps].transpose(1, 0, 2), recorded[:steps])
 
 
 # ------------------------------------------------------------------ group 4: loading without running code

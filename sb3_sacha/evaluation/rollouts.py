@@ -60,6 +60,16 @@ class _SingleEnv:
         return pomapf_row_observation(obs, self.env.positions), rewards, np.full(self.num_envs, done), infos
 
 
+_FIRST_CHUNK = 1024  # steps of the first trajectory buffer of a rollout
+
+
+def _grown(trajectory: np.ndarray, cap: int) -> np.ndarray:
+    """``trajectory`` copied into a buffer twice as long (at most ``cap`` steps), its rows kept."""
+    bigger = np.empty((min(2 * len(trajectory), cap), *trajectory.shape[1:]), dtype=trajectory.dtype)
+    bigger[: len(trajectory)] = trajectory
+    return bigger
+
+
 def rollout(venv: Any, policy: Any, active_filter: Any = None, deterministic: bool = True) -> list[Episode | None]:
     """Step every instance of ``venv`` until each has finished its first episode; one :class:`Episode` per instance.
 
@@ -75,7 +85,8 @@ def rollout(venv: Any, policy: Any, active_filter: Any = None, deterministic: bo
     layout: RowLayout = venv.layout
     row_instance = layout.row_instance
     limit = int(max(env.max_episode_steps for env in venv.envs))
-    trajectory = np.empty((limit + 1, venv.num_envs, 2), dtype=np.int32)
+    # grown as the episodes run, not sized by the step limit: a limit of 10^11 steps must cost only the steps taken
+    trajectory = np.empty((min(limit, _FIRST_CHUNK) + 1, venv.num_envs, 2), dtype=np.int32)
     obs = venv.reset()
     instances = [env.instance for env in venv.envs]
     trajectory[0] = venv.positions
@@ -87,6 +98,8 @@ def rollout(venv: Any, policy: Any, active_filter: Any = None, deterministic: bo
             active_filter.active = running[row_instance]
         actions, state = policy.predict(obs, state, None, deterministic)
         obs, _, dones, infos = venv.step(actions)
+        if t == len(trajectory):
+            trajectory = _grown(trajectory, limit + 1)
         trajectory[t] = venv.positions
         for b in np.flatnonzero(running & dones[layout.starts]):
             span = layout.slice(int(b))
