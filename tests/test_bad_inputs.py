@@ -396,6 +396,8 @@ CASES = [
     Case("api-num-agents-float", "a fractional number of agents", "`POMAPFEnv(..., num_agents=2.7)`",
          lambda c: raises(pomapf(num_agents=2.7))),
     Case("api-fov-float", "a float field of view", "`POMAPFEnv(..., fov_size=9.0)`", lambda c: raises(pomapf(fov_size=9.0))),
+    Case("api-map-size-float", "a fractional map side", "`make_pomapf('POMAPF-v0', map_size=8.5)`",
+         lambda c: raises(lambda: make_pomapf("POMAPF-v0", num_agents=2, map_size=8.5))),
     Case("api-env-gamma-nan", "a NaN shaping discount", "`POMAPFEnv(..., gamma=nan)`",
          lambda c: raises(pomapf(gamma=math.nan))),
     Case("api-env-settings", "an even field of view in the evaluation settings", "`EnvSettings(fov_size=8)`",

@@ -87,3 +87,14 @@ def test_room_map_sampler_drives_an_environment() -> None:
 def test_room_map_sampler_rejects_bad_settings(kwargs: dict, message: str) -> None:
     with pytest.raises(ValueError, match=message):
         RoomMapSampler(**kwargs)
+
+
+@pytest.mark.parametrize("map_size", [8.5, 8.0, (8, 8.5), (8, 8, 8), "8", True, (True, 8)])
+def test_a_map_size_that_is_no_whole_side_or_pair_is_named(map_size) -> None:
+    with pytest.raises(ValueError, match="map_size must be a whole number or a"):
+        RandomGridSampler(map_size)
+
+
+@pytest.mark.parametrize(("map_size", "shape"), [(8, (8, 8)), (np.int64(6), (6, 6)), ((5, 7), (5, 7)), ([5, 7], (5, 7))])
+def test_whole_sides_and_pairs_are_accepted(map_size, shape) -> None:
+    assert RandomGridSampler(map_size, 0.1)(np.random.default_rng(0)).shape == shape

@@ -13,11 +13,19 @@ from sb3_sacha.envs.maps import random_grid, sample_density
 MapSource = np.ndarray | Callable[[np.random.Generator], np.ndarray]
 
 
+def _is_whole(value: object) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
 def _size_pair(map_size: int | tuple[int, int]) -> tuple[int, int]:
-    if isinstance(map_size, (int, np.integer)):
-        rows = cols = int(map_size)
+    """``(rows, cols)`` of ``map_size`` (one side or a pair of whole numbers, each >= 1); ValueError naming it otherwise."""
+    if _is_whole(map_size):
+        sides: tuple = (map_size, map_size)
+    elif isinstance(map_size, (tuple, list, np.ndarray)) and len(map_size) == 2 and all(_is_whole(v) for v in map_size):
+        sides = tuple(map_size)
     else:
-        rows, cols = (int(v) for v in map_size)
+        raise ValueError(f"map_size must be a whole number or a (rows, cols) pair of them, got {map_size!r}")
+    rows, cols = int(sides[0]), int(sides[1])
     if rows < 1 or cols < 1:
         raise ValueError(f"map_size must be positive, got {map_size}")
     return rows, cols
