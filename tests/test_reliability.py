@@ -5,6 +5,7 @@ from __future__ import annotations
 import base64
 import builtins
 import contextlib
+import io
 import json
 import pickle
 import zipfile
@@ -13,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch as th
+from stable_baselines3.common import save_util
 from torch import nn
 
 from sb3_sacha import SACHA, AgentVecEnv
@@ -125,6 +127,35 @@ def test_a_final_write_that_fails_keeps_the_results_in_a_temporary_file(tmp_path
     assert json.loads(kept.read_text())["results"][0]["n_agents"] == 4
     assert progress_path(out).is_file()  # --resume can still finish the job
     kept.unlink()
+
+
+def test_a_failed_save_leaves_the_model_before_untouched(tmp_path, monkeypatch) -> None:
+    path = tiny_model(tmp_path / "m.zip")
+    before = path.read_bytes()
+    model = SACHA.load(path)
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("the disk filled up")
+
+    monkeypatch.setattr(save_util, "data_to_json", broken)  # fails after SB3 has opened its output
+    with pytest.raises(RuntimeError, match="disk filled"):
+        model.save(path)
+    assert path.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.zip"], "no partial zip is left"
+
+
+def test_save_names_a_place_it_cannot_write_and_adds_the_suffix(tmp_path) -> None:
+    model = SACHA.load(tiny_model(tmp_path / "m.zip"))
+    with pytest.raises(OSError, match="cannot write /proc/x.zip"):  # SB3's own save recursed until RecursionError
+        model.save("/proc/x.zip")
+    (tmp_path / "folder.zip").mkdir()
+    with pytest.raises(OSError, match="folder.zip: it is a folder"):  # SB3 would write folder.zip_2 instead
+        model.save(tmp_path / "folder.zip")
+    model.save(tmp_path / "plain")
+    assert SACHA.load(tmp_path / "plain.zip").num_timesteps == model.num_timesteps
+    buffer = io.BytesIO()
+    model.save(buffer)
+    assert zipfile.is_zipfile(io.BytesIO(buffer.getvalue()))
 
 
 # ------------------------------------------------------------------ group 3: duplicate and order-dependent settings

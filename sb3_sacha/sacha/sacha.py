@@ -6,6 +6,7 @@ import io
 import math
 import numbers
 import pathlib
+from collections.abc import Iterable
 from typing import Any, ClassVar, TypeVar, cast
 
 import gymnasium as gym
@@ -27,6 +28,7 @@ from stable_baselines3.common.utils import (
 )
 from torch.nn import functional as F
 
+from sb3_sacha.common.atomic import OutputError, atomic_file
 from sb3_sacha.common.buffers import MultiAgentReplayBuffer
 from sb3_sacha.common.callbacks import EpisodeMetricsCallback
 from sb3_sacha.common.type_aliases import MultiAgentObservation, MultiAgentReplaySamples, rename_legacy_observation_keys
@@ -688,6 +690,28 @@ class SACHA(OffPolicyAlgorithm):
     def set_env(self, env: GymEnv | str, force_reset: bool = True) -> None:
         super().set_env(as_agent_vec_env(env), force_reset)
         self._last_hidden = None
+
+    def save(self, path: str | pathlib.Path | io.BufferedIOBase, exclude: Iterable[str] | None = None,
+             include: Iterable[str] | None = None) -> None:
+        """SB3's ``save``, written through a temporary file in the same folder and renamed into place.
+
+        A save that fails or is interrupted leaves the file that was there before untouched and no partial zip; a path
+        that cannot be written is an :class:`~sb3_sacha.common.atomic.OutputError` (an ``OSError``) naming it.
+
+        :param path: the model zip (``.zip`` is added to a path without a suffix, as in SB3) or a writable file object
+        :param exclude: attributes not to save, besides the default ones
+        :param include: attributes to save although excluded by default
+        """
+        if isinstance(path, io.IOBase):
+            super().save(path, exclude, include)
+            return
+        target = pathlib.Path(path)
+        if target.suffix == "":
+            target = target.with_name(f"{target.name}.zip")
+        if target.is_dir():
+            raise OutputError(target, "it is a folder, expected a model zip")
+        with atomic_file(target) as temporary:
+            super().save(temporary, exclude, include)
 
     def load_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase, truncate_last_traj: bool = True) -> None:
         buffer = load_from_pkl(path, self.verbose)
