@@ -20,6 +20,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
@@ -380,6 +381,12 @@ CASES = [
          lambda c: (c.tmp.joinpath("logs", "sacha", "POMAPF-v0_1").mkdir(parents=True),
                     cli(__import__("sb3_sacha.cli.enjoy", fromlist=["main"]).main, ["-f", str(c.tmp / "logs")], c))[1]),
     # the Python API: SACHA and POMAPFEnv arguments
+    Case("api-env-not-mapf", "an environment that is no MAPF one", "`SACHA('AttnPolicy', gym.make('CartPole-v1').unwrapped)`",
+         lambda c: raises(lambda: SACHA("AttnPolicy", gym.make("CartPole-v1").unwrapped))),
+    Case("api-learn-negative", "a negative training budget", "`model.learn(-5)`",
+         lambda c: raises(lambda: sacha()().learn(-5))),
+    Case("api-learn-text", "a training budget that is no number", "`model.learn('1e5')`",
+         lambda c: raises(lambda: sacha()().learn("1e5"))),
     Case("api-gamma", "a discount above 1", "`SACHA(..., gamma=1.5)`", lambda c: raises(sacha(gamma=1.5))),
     Case("api-tau", "a negative Polyak rate", "`SACHA(..., tau=-1)`", lambda c: raises(sacha(tau=-1))),
     Case("api-ent-coef", "a negative temperature", "`SACHA(..., ent_coef=-1)`", lambda c: raises(sacha(ent_coef=-1))),
@@ -422,6 +429,8 @@ CASES = [
          lambda c: raises(predict(lambda o: {k: v for k, v in o.items() if k != "instance_start"}))),
     Case("api-predict-unbatched", "one agent's observation, no row axis", "`model.predict(obs of row 0)`",
          lambda c: raises(predict(lambda o: {k: v[0] for k, v in o.items()}))),
+    Case("api-predict-empty", "an observation of no rows", "`model.predict(obs of rows [:0])`",
+         lambda c: raises(predict(lambda o: {k: v[:0] for k, v in o.items()}))),
     Case("api-predict-list", "an observation that is no dict", "`model.predict([obs])`",
          lambda c: raises(predict(lambda o: [o]))),
     Case("api-predict-state", "a memory of the wrong shape", "`model.predict(obs, state=np.zeros((6, 7)))`",

@@ -95,6 +95,8 @@ def _check_fov(fov: Any, fov_shape: tuple[int, ...]) -> int:
     if len(shape) != 5:
         raise ValueError(f"observation 'fov' has shape {shape}, expected (rows, {K}, {channels}, {side}, {side})")
     rows = shape[0]
+    if rows == 0:
+        raise ValueError(f"observation 'fov' has shape {shape}, no rows: expected at least one agent's row")
     if shape[1] != K:
         raise ValueError(f"observation 'fov' has K={shape[1]} slots, the model expects K={K} (num_neighbors)")
     if shape[2] != channels or shape[3:] != (side, side):

@@ -88,7 +88,23 @@ def as_agent_vec_env(env: GymEnv | str | None) -> Any:
         return make_mapf_vec_env(env)
     if isinstance(getattr(env, "unwrapped", None), POMAPFEnv):  # a POMAPFEnv, or a gymnasium wrapper around one
         return AgentVecEnv([lambda: cast(gym.Env, env)])  # a VecEnv has no POMAPFEnv inside
+    space = getattr(env, "observation_space", None)
+    if not (isinstance(space, spaces.Dict) and _ROW_KEYS <= set(space.spaces)):
+        raise ValueError(f"SACHA needs a MAPF environment: an AgentVecEnv, a POMAPFEnv (or gymnasium.make('POMAPF-v0', "
+                         f"...)) or a registered id such as 'POMAPF-v0'; got {type(env).__name__} observing "
+                         f"{_describe_space(space)}")
     return env
+
+
+_ROW_KEYS = {"fov", "neighbor_rows", "instance_start", "position"}  # what an AgentVecEnv row observation holds
+
+
+def _describe_space(space: Any) -> str:
+    if isinstance(space, spaces.Dict):
+        return f"a Dict of {', '.join(sorted(space.spaces)) or 'nothing'}"
+    if isinstance(space, spaces.Space):
+        return f"a {type(space).__name__} of shape {space.shape}"
+    return "nothing (no observation_space)"
 
 
 def same_row_observation(stored: spaces.Space, given: spaces.Space) -> bool:
@@ -619,8 +635,10 @@ class SACHA(OffPolicyAlgorithm):
         """SB3's ``learn``; the MAPF episode metrics (``mapf/success_rate``, ``mapf/avg_step``,
         ``mapf/collisions_per_agent_step``, ``mapf/episode_reward``) are logged unless ``callback`` already
         holds an :class:`~sb3_sacha.common.callbacks.EpisodeMetricsCallback`."""
-        return super().learn(total_timesteps, with_episode_metrics(callback), log_interval, tb_log_name, reset_num_timesteps,
-                             progress_bar)
+        if not (_is_real(total_timesteps) and total_timesteps >= 0 and float(total_timesteps).is_integer()):
+            raise ValueError(f"SACHA: total_timesteps must be a whole number of agent-steps >= 0, got {total_timesteps!r}")
+        return super().learn(int(total_timesteps), with_episode_metrics(callback), log_interval, tb_log_name,
+                             reset_num_timesteps, progress_bar)
 
     @classmethod
     def load(cls: type[SelfSACHA], path: str | pathlib.Path | io.BufferedIOBase, env: GymEnv | str | None = None,
