@@ -6,8 +6,11 @@ import builtins
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from sb3_sacha.envs import rendering
+from sb3_sacha.envs.pictures import MAX_PICTURE_PIXELS, check_picture_size
 from sb3_sacha.envs.rendering import (
     BACKGROUND,
     FOV_BACKGROUND,
@@ -297,3 +300,13 @@ def test_save_image_without_pillow(tmp_path, monkeypatch):
     monkeypatch.setattr(builtins, "__import__", fake_import)
     with pytest.raises(ImportError, match=r"sb3-sacha\[render\]"):
         rendering.save_image(tmp_path / "x.png", np.zeros((2, 2, 3), np.uint8))
+
+
+@given(rows=st.integers(1, 600), cols=st.integers(1, 600))
+@settings(max_examples=60, deadline=None)
+def test_the_largest_cell_size_named_fits_and_one_more_does_not(rows: int, cols: int) -> None:
+    with pytest.raises(ValueError, match="use at most") as refused:
+        check_picture_size((rows, cols), 10**6)
+    largest = int(str(refused.value).rsplit(" ", 1)[1])
+    check_picture_size((rows, cols), largest)  # accepted
+    assert rows * cols * largest**2 <= MAX_PICTURE_PIXELS < rows * cols * (largest + 1) ** 2

@@ -22,7 +22,7 @@ from sb3_sacha.cli.demo_training import PROG, check_training_demo, training_demo
 from sb3_sacha.cli.options import OneLineParser, UsageError, non_negative_int, run_command, write_or_keep
 from sb3_sacha.common.atomic import check_writable
 from sb3_sacha.envs.maps import MAPS_PATH_ENV, find_scen_files, load_map, read_scen, resolve_data_file
-from sb3_sacha.envs.pictures import check_picture_format, save_episode
+from sb3_sacha.envs.pictures import check_picture_format, check_picture_size, save_episode
 from sb3_sacha.envs.pomapf import POMAPFEnv
 from sb3_sacha.evaluation.paper import paper_max_steps
 from sb3_sacha.evaluation.policies import PolicySource, resolve_policy
@@ -112,9 +112,11 @@ def demo_setting(args: argparse.Namespace) -> Setting:
     """The demo's setting: the first ``--scen-files`` scenarios of ``--map`` with ``--agents`` agents (checked now)."""
     map_path = resolve_data_file(args.map, ".map", MAPS_PATH_ENV)
     name = map_path.stem
-    scen_paths = find_scen_files(name, args.scen_dir)[: args.scen_files]
-    if not scen_paths:
-        raise ValueError(f"no scenario files for map {name!r}" + (f" in {args.scen_dir}" if args.scen_dir else ""))
+    found = find_scen_files(name, args.scen_dir)
+    if len(found) < args.scen_files:
+        where = f" in {args.scen_dir}" if args.scen_dir else ""
+        raise ValueError(f"map {name!r}: {len(found)} scenario file(s){where}, --scen-files asks for {args.scen_files}")
+    scen_paths = found[: args.scen_files]
     setting = Setting(name, map_path, args.agents, tuple(scen_paths), args.max_steps or paper_max_steps(name))
     check_settings([setting])  # every instance valid before the first episode
     return setting
@@ -159,10 +161,12 @@ def _prepare(argv: Sequence[str] | None) -> Callable[[], Any]:
     """The options, and what the chosen demo needs, checked before it runs or trains; the demo to run."""
     args = parse_args(argv)
     if args.train:
+        check_picture_size((args.size, args.size), args.cell_size, "--cell-size")
         check_training_demo(args)
         return functools.partial(training_demo, args)
     check_picture_format(args.out)
     setting = demo_setting(args)
+    check_picture_size(load_map(setting.map_path).shape, args.cell_size, "--cell-size")
     model = resolve_policy(args.model)  # the environment takes the model's recorded heuristic normalisation
     return functools.partial(planning_demo, args, setting, model)
 

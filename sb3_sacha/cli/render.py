@@ -12,7 +12,7 @@ import functools
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from sb3_sacha.cli.options import (
     EXIT_OUTPUT_KEPT,
@@ -27,7 +27,7 @@ from sb3_sacha.cli.options import (
 )
 from sb3_sacha.common.atomic import check_writable
 from sb3_sacha.envs.maps import load_map, read_scen
-from sb3_sacha.envs.pictures import check_picture_format, save_episode
+from sb3_sacha.envs.pictures import check_picture_format, check_picture_size, save_episode
 from sb3_sacha.envs.pomapf import POMAPFEnv
 from sb3_sacha.evaluation.paper import paper_max_steps
 from sb3_sacha.evaluation.policies import execution_mode_default, resolve_policy
@@ -84,6 +84,7 @@ def _prepare(argv: Sequence[str] | None) -> Callable[[], int]:
     source = resolve_policy(args.policy, args.shield, args.fov_size, args.num_neighbors, heuristic_norm=args.heuristic_norm)
     args.heuristic_norm = source.settle_heuristic_norm(args.heuristic_norm)
     env = _make_env(args)
+    check_picture_size(cast(tuple, env.map_shape), args.cell_size, "--cell-size")  # a fixed map: its shape is known
     if args.fov is not None and args.fov >= env.num_agents:
         raise ValueError(f"--fov agent {args.fov} out of range for {env.num_agents} agents")
     if args.deterministic is None:

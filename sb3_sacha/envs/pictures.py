@@ -6,6 +6,7 @@ A GIF holds one frame per time step (a time bar along its bottom edge), a PNG or
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 
@@ -14,7 +15,8 @@ import numpy as np
 from sb3_sacha.common.atomic import atomic_file
 from sb3_sacha.envs.rendering import BACKGROUND, FOV_BACKGROUND, OBSTACLE, agent_colors, goal_colors, render_rgb
 
-__all__ = ["FORMATS", "check_picture_format", "episode_frames", "require_pillow", "save_episode", "svg_image"]
+__all__ = ["FORMATS", "MAX_PICTURE_PIXELS", "check_picture_format", "check_picture_size", "episode_frames", "require_pillow",
+           "save_episode", "svg_image"]
 
 FORMATS = (".gif", ".png", ".svg")
 _BAR = OBSTACLE  # colour of the time bar along the bottom edge of GIF frames
@@ -31,6 +33,25 @@ def check_picture_format(path: str | os.PathLike) -> None:
         raise ValueError(f"{path}: unknown picture format {path.suffix!r}; use one of {', '.join(FORMATS)}")
     if path.suffix.lower() != ".svg":
         require_pillow()
+
+
+#: the most pixels one picture (a GIF frame) may have: 10^8, 300 MB of RGB, far above any map drawn at a readable size
+MAX_PICTURE_PIXELS = 100_000_000
+
+
+def check_picture_size(grid_shape: tuple[int, ...], cell_size: int, option: str = "cell_size") -> None:
+    """ValueError, before any episode runs, when a ``grid_shape`` map drawn at ``cell_size`` pixels per cell would
+    exceed :data:`MAX_PICTURE_PIXELS`; the message names ``option`` and the largest cell size that fits.
+
+    :param grid_shape: (rows, cols) of the map
+    :param cell_size: pixels per cell
+    :param option: the argument or option that set the cell size
+    """
+    rows, cols = int(grid_shape[0]), int(grid_shape[1])
+    if rows * cols * cell_size * cell_size > MAX_PICTURE_PIXELS:
+        largest = math.isqrt(MAX_PICTURE_PIXELS // (rows * cols))
+        raise ValueError(f"{option} {cell_size}: a {rows} x {cols} map would be a {rows * cell_size} x {cols * cell_size} "
+                         f"picture, above {MAX_PICTURE_PIXELS:,} pixels; use at most {largest}")
 
 
 def require_pillow() -> None:

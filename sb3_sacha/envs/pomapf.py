@@ -244,6 +244,14 @@ class POMAPFEnv(gym.Env):
         return [dataclasses.replace(view, index=0, rows=self.layout.slice(0))]
 
     @property
+    def map_shape(self) -> tuple[int, int] | None:
+        """(rows, cols) of the maps this environment plays: its grid's, or its sampler's ``shape`` (None when a map
+        callable has none)."""
+        source = self._map_source
+        shape = getattr(source, "shape", None)
+        return None if shape is None else (int(shape[0]), int(shape[1]))
+
+    @property
     def instance(self) -> Instance:
         """The current instance (grid, starts, goals, distance maps)."""
         if not self._batch.world.instances:

@@ -17,7 +17,7 @@ import numpy as np
 
 from sb3_sacha.common.validation import check_positive_int
 from sb3_sacha.envs.layout import RowLayout
-from sb3_sacha.envs.pictures import check_picture_format, save_episode
+from sb3_sacha.envs.pictures import check_picture_format, check_picture_size, save_episode
 from sb3_sacha.envs.pomapf import POMAPFEnv
 from sb3_sacha.evaluation.policies import PolicySource, pomapf_row_observation, resolve_policy, shielded
 
@@ -179,6 +179,8 @@ def render_episode(policy_or_name: Any, env: POMAPFEnv, out: str | os.PathLike, 
     out = Path(out)
     check_picture_format(out)
     check_positive_int("cell_size", cell_size)
+    if env.map_shape is not None:
+        check_picture_size(env.map_shape, int(cell_size))
     if isinstance(fps, bool) or not isinstance(fps, (int, float, np.number)) or not math.isfinite(fps) or fps <= 0:
         raise ValueError(f"fps must be a positive finite number, got {fps!r}")
     if fov_agent is not None and not 0 <= fov_agent < env.num_agents:
