@@ -398,6 +398,8 @@ CASES = [
     Case("api-ent-coef", "a negative temperature", "`SACHA(..., ent_coef=-1)`", lambda c: raises(sacha(ent_coef=-1))),
     Case("api-ent-coef-text", "a temperature that is no number", "`SACHA(..., ent_coef='auto_x')`",
          lambda c: raises(sacha(ent_coef="auto_x"))),
+    Case("api-buffer-huge", "a buffer beyond any memory", "`SACHA(..., buffer_size=10**12)`",
+         lambda c: raises(sacha(buffer_size=10**12), MemoryError)),
     Case("api-batch", "a zero batch", "`SACHA(..., batch_size=0)`", lambda c: raises(sacha(batch_size=0))),
     Case("api-buffer", "a zero buffer", "`SACHA(..., buffer_size=0)`", lambda c: raises(sacha(buffer_size=0))),
     Case("api-lr-nan", "a NaN learning rate", "`SACHA(..., learning_rate=nan)`",

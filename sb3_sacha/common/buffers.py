@@ -135,13 +135,21 @@ class MultiAgentReplayBuffer(BaseBuffer):
         self.buffer_size = max(buffer_size // n_envs, 2)
         self.hidden_size = hidden_size
         self.handle_timeout_termination = handle_timeout_termination
-        self.observations = _ObservationStore(self.buffer_size, n_envs, slots, side)
-        self.next_observations = _ObservationStore(self.buffer_size, n_envs, slots, side)
-        self.actions = np.zeros((self.buffer_size, n_envs), dtype=np.uint8)
-        self.rewards = np.zeros((self.buffer_size, n_envs), dtype=np.float32)
-        self.dones = np.zeros((self.buffer_size, n_envs), dtype=np.bool_)
-        self.timeouts = np.zeros((self.buffer_size, n_envs), dtype=np.bool_)
-        self.hidden = np.zeros((self.buffer_size, n_envs, hidden_size), dtype=np.float16)
+        try:
+            self.observations = _ObservationStore(self.buffer_size, n_envs, slots, side)
+            self.next_observations = _ObservationStore(self.buffer_size, n_envs, slots, side)
+            self.actions = np.zeros((self.buffer_size, n_envs), dtype=np.uint8)
+            self.rewards = np.zeros((self.buffer_size, n_envs), dtype=np.float32)
+            self.dones = np.zeros((self.buffer_size, n_envs), dtype=np.bool_)
+            self.timeouts = np.zeros((self.buffer_size, n_envs), dtype=np.bool_)
+            self.hidden = np.zeros((self.buffer_size, n_envs, hidden_size), dtype=np.float16)
+        except MemoryError:
+            # per row of an entry: two observations (binary uint8, heuristic float16, indices int32) and the step's arrays
+            per_row = 2 * (slots * side * side * 4 + slots * 4 + 12) + 7 + 2 * hidden_size
+            needed = self.buffer_size * n_envs * per_row / 2**30
+            raise MemoryError(f"replay buffer: buffer_size={buffer_size} agent rows ({self.buffer_size} steps of {n_envs} "
+                              f"rows) needs {needed:,.1f} GiB, more than this machine can allocate; "
+                              "lower buffer_size") from None
 
     _STEP_ARRAYS = ("actions", "rewards", "dones", "timeouts", "hidden")
 
