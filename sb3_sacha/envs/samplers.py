@@ -7,21 +7,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sb3_sacha.common.validation import is_integer
 from sb3_sacha.envs.maps import random_grid, sample_density
 
 #: A map source: a fixed grid, or a callable drawing one from the environment's RNG.
 MapSource = np.ndarray | Callable[[np.random.Generator], np.ndarray]
 
 
-def _is_whole(value: object) -> bool:
-    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
-
-
 def _size_pair(map_size: int | tuple[int, int]) -> tuple[int, int]:
     """``(rows, cols)`` of ``map_size`` (one side or a pair of whole numbers, each >= 1); ValueError naming it otherwise."""
-    if _is_whole(map_size):
+    if is_integer(map_size):
         sides: tuple = (map_size, map_size)
-    elif isinstance(map_size, (tuple, list, np.ndarray)) and len(map_size) == 2 and all(_is_whole(v) for v in map_size):
+    elif isinstance(map_size, (tuple, list, np.ndarray)) and len(map_size) == 2 and all(is_integer(v) for v in map_size):
         sides = tuple(map_size)
     else:
         raise ValueError(f"map_size must be a whole number or a (rows, cols) pair of them, got {map_size!r}")

@@ -31,7 +31,12 @@ from torch.nn import functional as F
 from sb3_sacha.common.atomic import OutputError, atomic_file
 from sb3_sacha.common.buffers import MultiAgentReplayBuffer
 from sb3_sacha.common.callbacks import EpisodeMetricsCallback
-from sb3_sacha.common.type_aliases import MultiAgentObservation, MultiAgentReplaySamples, rename_legacy_observation_keys
+from sb3_sacha.common.type_aliases import (
+    ROW_KEYS,
+    MultiAgentObservation,
+    MultiAgentReplaySamples,
+    rename_legacy_observation_keys,
+)
 from sb3_sacha.common.validation import check_choice, is_integer
 from sb3_sacha.envs.pomapf import POMAPFEnv
 from sb3_sacha.envs.registration import make_mapf_vec_env
@@ -89,14 +94,11 @@ def as_agent_vec_env(env: GymEnv | str | None) -> Any:
     if isinstance(getattr(env, "unwrapped", None), POMAPFEnv):  # a POMAPFEnv, or a gymnasium wrapper around one
         return AgentVecEnv([lambda: cast(gym.Env, env)])  # a VecEnv has no POMAPFEnv inside
     space = getattr(env, "observation_space", None)
-    if not (isinstance(space, spaces.Dict) and _ROW_KEYS <= set(space.spaces)):
+    if not (isinstance(space, spaces.Dict) and set(ROW_KEYS) <= set(space.spaces)):
         raise ValueError(f"SACHA needs a MAPF environment: an AgentVecEnv, a POMAPFEnv (or gymnasium.make('POMAPF-v0', "
                          f"...)) or a registered id such as 'POMAPF-v0'; got {type(env).__name__} observing "
                          f"{_describe_space(space)}")
     return env
-
-
-_ROW_KEYS = {"fov", "neighbor_rows", "instance_start", "position"}  # what an AgentVecEnv row observation holds
 
 
 def _describe_space(space: Any) -> str:
