@@ -79,7 +79,10 @@ def main() -> None:
     parser.add_argument("--out", required=True, help="the widened model's zip")
     args = parser.parse_args()
     model = SACHA.load(resolve_model(args.model), device="cpu")
-    widen_model(model, args.channels)
+    try:
+        widen_model(model, args.channels)
+    except ValueError as error:
+        parser.error(f"--channels {args.channels}: {error}")
     model.save(args.out)
     actor = sum(parameter.numel() for parameter in model.policy.actor.parameters())
     print(f"saved {args.out}: {args.model} with {args.channels} channels (actor {actor:,} parameters)")

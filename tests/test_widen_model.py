@@ -105,3 +105,14 @@ def test_the_script_saves_a_loadable_wider_model(tmp_path: Path) -> None:
     assert wide.policy.features_extractor_kwargs["channels"] == 6
     for narrow_logits, wide_logits in zip(rollout_logits(model), rollout_logits(wide)):
         np.testing.assert_allclose(narrow_logits.numpy(), wide_logits.numpy(), atol=1e-5)
+
+
+def test_the_script_refuses_a_narrower_width_before_writing(tmp_path: Path) -> None:
+    small_model().save(tmp_path / "narrow.zip")
+    out = tmp_path / "wide.zip"
+    command = [sys.executable, str(BENCHMARKS / "widen_model.py"), "--model", str(tmp_path / "narrow.zip"),
+               "--channels", "2", "--out", str(out)]
+    result = subprocess.run(command, capture_output=True, text=True)
+    assert result.returncode == 2
+    assert "--channels 2: channels must be at least the model's 4, got 2" in result.stderr
+    assert "Traceback" not in result.stderr and not out.exists()
