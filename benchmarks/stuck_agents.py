@@ -19,17 +19,24 @@ policy visits, its priorities following the policy's episode (as DAgger's labels
 how the policy's off-goal waits split into its own choice to stay and moves the environment cancelled, how often the
 policy's action off goal is the expert's, and what the expert does where the policy chooses to stay: stay too, move
 towards the goal (into a cell another agent stands in now, i.e. following it, or into a free one), or move away.
+
+``--save-final DIR`` writes, for each failed instance, a scenario file ``DIR/{map}-final-{k}.scen`` (``k`` counting
+the failed instances) that starts every agent where the episode left it, with its own goal: the agents left off
+their goals first, then the others in their order. ``--agents 2`` of such a file is the jam alone; all of them, the
+jam in its crowd (benchmarks/suites/swaps).
 """
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from sb3_sacha.envs.config import ACTION_DELTAS, STAY
-from sb3_sacha.envs.maps import MAPS_PATH_ENV, find_scen_files, resolve_data_file
+from sb3_sacha.envs.maps import MAPS_PATH_ENV, ScenarioFile, find_scen_files, resolve_data_file
+from sb3_sacha.envs.scenarios import save_scen
 from sb3_sacha.evaluation.paper import paper_max_steps
 from sb3_sacha.evaluation.policies import SHIELDS, baseline_names, resolve_policy
 from sb3_sacha.evaluation.rollouts import Episode, bind_policy, run_episode
@@ -135,6 +142,21 @@ def describe(episode: Episode, window: int) -> tuple[int, int, list[tuple[int, i
     return paths.shape[1] - 1, len(goals) - len(off), stuck
 
 
+def final_state_scenario(episode: Episode, map_name: str) -> ScenarioFile:
+    """A scenario starting every agent at its last cell of ``episode``, the agents off their goals first.
+
+    :param episode: a finished episode.
+    :param map_name: the map's name as the file records it.
+    """
+    instance, last = episode.instance, episode.paths[:, -1]
+    goals, grid = np.asarray(instance.goals), np.asarray(instance.grid)
+    off = (last != goals).any(-1)
+    order = np.concatenate([np.flatnonzero(off), np.flatnonzero(~off)])
+    distances = np.asarray(instance.distances)[order, last[order, 0], last[order, 1]].astype(np.float64)
+    return ScenarioFile(map_name, grid.shape[1], grid.shape[0], last[order].astype(np.int64), goals[order].astype(np.int64),
+                        distances)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--policy", required=True, help="a shipped model's name, a model path or a baseline (pibt, ...)")
@@ -148,7 +170,10 @@ def main() -> None:
     parser.add_argument("--window", type=int, default=100, help="steps at the end in which moves are counted")
     parser.add_argument("--show", action="store_true", help="print the map around every agent left off its goal")
     parser.add_argument("--expert", choices=baseline_names(), help="a planner that labels every state the policy visits")
+    parser.add_argument("--save-final", metavar="DIR", help="write each failed instance's last state as a scenario file")
     args = parser.parse_args()
+    if args.save_final and Path(args.save_final).exists() and not Path(args.save_final).is_dir():
+        parser.error(f"--save-final {args.save_final}: exists and is not a folder")
     try:
         map_file = resolve_data_file(args.map, ".map", MAPS_PATH_ENV)
     except FileNotFoundError as error:
@@ -183,6 +208,11 @@ def main() -> None:
                   f"policy stays, {args.expert} stays {shares['stay_expert_stays']:.0%}, follows the agent ahead "
                   f"{shares['stay_expert_follows']:.0%}, moves towards the goal into a free cell "
                   f"{shares['stay_expert_towards_free']:.0%}, moves away {shares['stay_expert_away']:.0%}", flush=True)
+        if args.save_final and stuck:
+            Path(args.save_final).mkdir(parents=True, exist_ok=True)
+            final = Path(args.save_final) / f"{Path(args.map).stem}-final-{failed}.scen"
+            save_scen(final, final_state_scenario(episode, Path(args.map).stem))
+            print(f"    its last state: {final}", flush=True)
         if args.show:
             for agent, _, _ in stuck:
                 print("\n".join(f"    {line}" for line in [f"agent {agent}:", *neighbourhood(episode, agent)]))

@@ -10,9 +10,11 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from stuck_agents import against_expert, off_goal_habits  # noqa: E402
+from stuck_agents import against_expert, final_state_scenario, off_goal_habits  # noqa: E402
 
 from sb3_sacha.envs.config import RIGHT, STAY  # noqa: E402
+from sb3_sacha.envs.maps import read_scen  # noqa: E402
+from sb3_sacha.envs.scenarios import save_scen  # noqa: E402
 
 
 def episode(paths: list[list[tuple[int, int]]], goals: list[tuple[int, int]]) -> SimpleNamespace:
@@ -57,3 +59,31 @@ def test_waits_split_into_choices_and_cancelled_moves_and_the_experts_alternativ
     # where the policy stayed, the expert moved agent 0 towards its goal into agent 1's cell: following it
     assert (shares["stay_expert_follows"], shares["stay_expert_stays"], shares["stay_expert_towards_free"],
             shares["stay_expert_away"]) == (1.0, 0.0, 0.0, 0.0)
+
+
+def test_a_failed_episodes_last_state_is_a_scenario_with_the_jammed_agents_first(tmp_path: Path) -> None:
+    # a 1 x 4 corridor: agent 0 ends on its goal (0, 0); agents 1 and 2 end face to face, each on the other's goal
+    grid = np.zeros((1, 4), dtype=bool)
+    goals = np.array([(0, 0), (0, 3), (0, 2)])
+    distances = np.abs(np.arange(4)[None, None, :] - goals[:, 1][:, None, None]).astype(float)
+    paths = np.array([[(0, 1), (0, 0)], [(0, 1), (0, 2)], [(0, 3), (0, 3)]])
+    finished = SimpleNamespace(paths=paths, instance=SimpleNamespace(goals=goals, grid=grid, distances=distances))
+    save_scen(tmp_path / "corridor-final-1.scen", final_state_scenario(finished, "corridor"))
+    scen = read_scen(tmp_path / "corridor-final-1.scen")
+    assert scen.map_name == "corridor" and (scen.width, scen.height) == (4, 1)
+    np.testing.assert_array_equal(scen.starts, [(0, 2), (0, 3), (0, 0)])  # agents 1, 2, then 0
+    np.testing.assert_array_equal(scen.goals, [(0, 3), (0, 2), (0, 0)])
+    np.testing.assert_array_equal(scen.optimal_lengths, [1, 1, 0])
+
+
+def test_save_final_onto_a_file_is_refused_before_any_episode(tmp_path: Path) -> None:
+    import subprocess
+
+    a_file = tmp_path / "a-file"
+    a_file.write_text("x")
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "stuck_agents.py"
+    result = subprocess.run([sys.executable, str(script), "--policy", "pibt", "--map", "den312d", "--save-final", str(a_file)],
+                            capture_output=True, text=True)
+    assert result.returncode == 2
+    assert f"--save-final {a_file}: exists and is not a folder" in result.stderr
+    assert a_file.read_text() == "x"
