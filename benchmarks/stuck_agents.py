@@ -210,8 +210,9 @@ def main() -> None:
                   f"{shares['stay_expert_towards_free']:.0%}, moves away {shares['stay_expert_away']:.0%}", flush=True)
         if args.save_final and stuck:
             Path(args.save_final).mkdir(parents=True, exist_ok=True)
-            final = Path(args.save_final) / f"{Path(args.map).stem}-final-{failed}.scen"
-            save_scen(final, final_state_scenario(episode, Path(args.map).stem))
+            map_name = Path(args.map).stem
+            final = Path(args.save_final) / f"{map_name}-final-{failed}.scen"
+            save_scen(final, final_state_scenario(episode, map_name))
             print(f"    its last state: {final}", flush=True)
         if args.show:
             for agent, _, _ in stuck:

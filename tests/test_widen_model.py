@@ -39,8 +39,7 @@ def rollout_logits(model: SACHA, steps: int = 6) -> list[th.Tensor]:
     venv.seed(11)
     obs, hidden, logits = venv.reset(), None, []
     for _ in range(steps):
-        with th.no_grad():
-            step_logits, hidden = model.policy.action_logits(obs, hidden)
+        step_logits, hidden = model.policy.action_logits(obs, hidden)  # no gradient
         logits.append(step_logits)
         obs, *_ = venv.step(step_logits.argmax(-1).numpy())
     return logits
