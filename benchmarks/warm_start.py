@@ -6,6 +6,8 @@
     python benchmarks/warm_start.py --out RUN --init sacha --teacher sacha --pool mixed --beta 0.2 --learning-rate 1e-4
     python benchmarks/warm_start.py --out RUN --init sacha --teacher sacha --teacher-on rooms --expert pibt_swap \
         --pool mixed --beta 0.2 --learning-rate 1e-4
+    python benchmarks/warm_start.py --out RUN --init sacha --teacher sacha --pool mixed --planted-pairs 4 --beta 0.2 \
+        --learning-rate 1e-4
 
 The third form continues DAgger from a trained model (a zip or a shipped model's name) with another expert, here
 PIBT with LaCAM*'s swap operation; the expert's share is then the constant ``--beta``. The last one takes a trained
@@ -17,7 +19,8 @@ pool's generated room maps and ``--expert`` the other instances (``PerInstanceEx
 The training task is a fixed pool of instances (random 32 x 32 and 64 x 64 maps of density 0.1-0.2 and the
 MovingAI warehouse map, 16-64 agents, random starts and goals at every episode; ``TASK_POOL``; ``--pool`` names
 others, e.g. ``rooms``: generated maps of rooms and doorways beside the warehouse, ``doorways``, where such maps
-hold five of the eight instances, and ``mixed``, those five beside the warehouse four times). Every
+hold five of the eight instances, and ``mixed``, those five beside the warehouse four times); ``--planted-pairs N``
+starts N pairs of every episode's agents face to face in narrow passages (``PlantedSwaps``, beyond the paper). Every
 ``--checkpoint-minutes`` the model (policy, optimisers, ``pretrain_timesteps``) is saved to ``OUT/checkpoint.zip``
 and one line is appended to ``OUT/progress.csv`` (wall-clock seconds, agent-steps, expert share, loss, accuracy,
 training success rate). Running the command again resumes from the checkpoint and continues the same schedule.
@@ -35,6 +38,7 @@ from sittings import SittingCallback, append_row, open_sitting, save_checkpoint,
 from sb3_sacha import SACHA, AgentVecEnv
 from sb3_sacha.envs import POMAPFEnv
 from sb3_sacha.envs.config import HEURISTIC_NORMS
+from sb3_sacha.envs.jams import PlantedSwaps
 from sb3_sacha.envs.samplers import RandomGridSampler, RoomMapSampler
 from sb3_sacha.evaluation.policies import SHIELDS
 from sb3_sacha.sacha.imitation import (
@@ -107,16 +111,18 @@ FIELDS = ("wall_s", "agent_steps", "beta", "loss", "accuracy", "train_success", 
 
 
 def make_env(seed: int, hurl_lambda: float = 0.1, pool: str = "crowd", heuristic_norm: str = "relative",
-             num_neighbors: int = 3) -> AgentVecEnv:
+             num_neighbors: int = 3, planted_pairs: int = 0) -> AgentVecEnv:
     """The AgentVecEnv of the pool named ``pool`` (:data:`POOLS`), seeded; ``hurl_lambda`` is Eq. 1's lambda (1: no
     shaping), ``heuristic_norm`` the observation's heuristic channel (docs/environment.md), ``num_neighbors`` its
-    slots K (the paper's 3; 1: the agent's own heuristic only)."""
+    slots K (the paper's 3; 1: the agent's own heuristic only), ``planted_pairs`` the pairs of agents every episode
+    starts face to face in narrow passages (:class:`PlantedSwaps`; 0: uniform starts and goals)."""
+    sampler = PlantedSwaps(planted_pairs) if planted_pairs else None
 
     def builder(task: tuple[str | int | RoomMapSampler, float | None, int, int]):
         source, density, agents, limit = task
         grid = RandomGridSampler(int(source), density) if density is not None else source  # type: ignore[arg-type]
         return lambda: POMAPFEnv(grid, num_agents=agents, max_episode_steps=limit, hurl_lambda=hurl_lambda,
-                                 heuristic_norm=heuristic_norm, num_neighbors=num_neighbors)
+                                 heuristic_norm=heuristic_norm, num_neighbors=num_neighbors, instance_sampler=sampler)
 
     if pool not in POOLS:
         raise ValueError(f"pool {pool!r}: expected one of {sorted(POOLS)}")
@@ -195,6 +201,9 @@ def main() -> None:
     parser.add_argument("--labels", default="expert", choices=LABEL_RULES,
                         help="a row's label: the expert's action, or every action with the same outcome "
                              "(outcome_equivalent: an agent kept behind a kept agent may push towards its goal)")
+    parser.add_argument("--planted-pairs", type=int, default=0, metavar="N",
+                        help="every episode plants N pairs of agents face to face in narrow passages (PlantedSwaps; "
+                             "every sitting; default 0: uniform starts and goals)")
     parser.add_argument("--preset", default=None, choices=sorted(PRESETS),
                         help="a new actor's network widths (policies.PRESETS; default compact; paper: the authors' "
                              "widths, about 50 x slower a forward pass on a CPU, for a GPU)")
@@ -205,6 +214,8 @@ def main() -> None:
         parser.error("--teacher-on needs --teacher")
     if args.elsewhere != "expert" and args.teacher_on == "all":
         parser.error("--elsewhere needs --teacher-on rooms")
+    if args.planted_pairs < 0:
+        parser.error(f"--planted-pairs must be >= 0, got {args.planted_pairs}")
     if args.reobserve and not (args.init and args.heuristic_norm):
         parser.error("--reobserve needs --init and --heuristic-norm")
     if (problem := check_preset(args.preset, args.init, None)) is not None:
@@ -220,7 +231,8 @@ def main() -> None:
     norm = sitting_heuristic_norm(args.heuristic_norm, args.out, init)
     print(f"heuristic_norm {norm}", flush=True)
     checkpoint, venv, model = open_sitting(args, partial(make_env, pool=args.pool, heuristic_norm=norm,
-                                                         num_neighbors=args.num_neighbors))
+                                                         num_neighbors=args.num_neighbors,
+                                                         planted_pairs=args.planted_pairs))
     if (problem := check_preset(args.preset, None, model)) is not None:
         parser.error(problem)
     if model is not None:

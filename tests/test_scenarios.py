@@ -177,3 +177,16 @@ def test_cli_missing_options_and_an_out_file(tmp_path, capsys) -> None:
     (tmp_path / "file").write_text("")
     assert main(["--map", "den312d", "--agents", "4", "--out", str(tmp_path / "file")]) == 2
     assert str(tmp_path / "file") in capsys.readouterr().err
+
+
+def test_cli_plants_pairs_in_narrow_passages_when_asked(tmp_path, capsys) -> None:
+    out = tmp_path / "jams"
+    assert main(["--map", "den312d", "--agents", "16", "--files", "2", "--seed", "4", "--label", "jams",
+                 "--planted-pairs", "3", "--out", str(out)]) == 0
+    files = find_scen_files("den312d", out, label="jams")
+    expected = generate_scenarios("den312d", 16, 2, seed=4, planted_pairs=3)
+    assert [p.read_text() for p in files] == [format_scen(s) for s in expected]
+    for scen in expected:
+        assert (np.abs(scen.starts[0:6:2] - scen.starts[1:6:2]).sum(axis=1) == 1).all(), "three pairs face to face"
+    assert main(["--map", "den312d", "--agents", "4", "--planted-pairs", "-1", "--out", str(out)]) == 2
+    assert "--planted-pairs" in capsys.readouterr().err

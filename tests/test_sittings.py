@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
@@ -145,6 +146,21 @@ def test_the_room_pools_draw_connected_room_maps_that_are_not_counted_as_the_war
         shapes.add(grid.shape)
         assert connected_components(grid).max() == 0 and 0.2 < grid.mean() < 0.8
     assert len(shapes) == len({task[0].map_size for task in POOLS[pool] if isinstance(task[0], RoomMapSampler)})
+
+
+def test_planted_pairs_start_every_instance_of_the_pool_with_pairs_face_to_face() -> None:
+    from warm_start import POOLS, make_env
+
+    from sb3_sacha.envs.jams import narrow_cells
+
+    venv = make_env(0, pool="mixed", planted_pairs=2)
+    venv.reset()
+    for index in range(len(POOLS["mixed"])):
+        instance = venv.envs[index].instance
+        starts, narrow = instance.starts, narrow_cells(instance.grid)
+        assert all(narrow[tuple(starts[k])] and np.abs(starts[k] - starts[k + 1]).sum() == 1 for k in (0, 2))
+    uniform = make_env(0, pool="mixed")
+    assert all(uniform.envs[index].instance_sampler is None for index in range(len(POOLS["mixed"])))
 
 
 def test_a_sitting_may_resume_on_a_pool_of_another_size(tmp_path: Path) -> None:

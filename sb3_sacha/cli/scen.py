@@ -2,9 +2,12 @@
 
     sb3-sacha scen --map den312d --agents 64 --files 25 --seed 0 --out my-scen
     sb3-sacha scen --map random-32-32-10,my.map --agents 32 --files 5 --seed 7 --label test --out my-scen
+    sb3-sacha scen --map den312d --agents 64 --planted-pairs 4 --seed 3 --label jams --out my-jams
 
 Starts are distinct and uniform over the free cells, goals distinct and uniform over the free cells of their
-start's component; the last column is the single-agent shortest-path length (sb3_sacha.envs.scenarios).
+start's component; the last column is the single-agent shortest-path length (sb3_sacha.envs.scenarios). With
+--planted-pairs N the first 2N agents start face to face in narrow passages, a stress test beyond the paper
+(sb3_sacha.envs.jams.PlantedSwaps).
 """
 
 from __future__ import annotations
@@ -49,6 +52,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--seed", type=non_negative_int, default=0, help="non-negative integer seed (default: 0)")
     parser.add_argument("--label", type=_label, default=DEFAULT_LABEL,
                         help=f"file names {{map}}-LABEL-{{k}}.scen (default: {DEFAULT_LABEL})")
+    parser.add_argument("--planted-pairs", type=non_negative_int, default=0, metavar="N",
+                        help="plant N pairs of agents face to face in narrow passages (default: 0, the paper's protocol)")
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="folder to write (created if missing)")
     parser.add_argument("--force", action="store_true", help="replace files of the same names already in DIR")
     return parser
@@ -67,7 +72,8 @@ def _generate(args: argparse.Namespace) -> dict[str, list[ScenarioFile]]:
     generated = {}
     for name in args.map:
         try:
-            generated[_map_stem(name)] = generate_scenarios(name, args.agents, args.files, args.seed)
+            generated[_map_stem(name)] = generate_scenarios(name, args.agents, args.files, args.seed,
+                                                                planted_pairs=args.planted_pairs)
         except FileNotFoundError:
             raise BadInput(f"--map {name!r}: map not found (looked in ${MAPS_PATH_ENV}, the cwd and the shipped maps)") \
                 from None

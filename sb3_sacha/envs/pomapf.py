@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, cast
 
@@ -26,6 +27,8 @@ from sb3_sacha.envs.view import InstanceView, batch_views
 #: the keys of ``reset(options=...)``
 RESET_OPTIONS = frozenset({"grid", "starts", "goals"})
 _MAX_MAP_DRAWS = 100
+#: draws (n, 2) starts and goals of n agents on a grid from an RNG, like :func:`~sb3_sacha.envs.instances.sample_instance`
+InstanceSampler = Callable[[np.ndarray, int, np.random.Generator], tuple[np.ndarray, np.ndarray]]
 
 
 def agent_observation_space(num_neighbors: int, fov_size: int, max_agents: int) -> dict[str, spaces.Space]:
@@ -64,6 +67,9 @@ class POMAPFEnv(gym.Env):
         starts and goals are sampled at every reset.
     :param goals: (n, 2) goal cells.
     :param num_agents: number of agents to sample when no instance is given.
+    :param instance_sampler: how the starts and goals are drawn at every reset when no instance is given:
+        ``sampler(grid, num_agents, rng) -> (starts, goals)``; None: uniformly (:func:`sample_instance`, the paper's).
+        Beyond the paper, :class:`~sb3_sacha.envs.jams.PlantedSwaps` plants head-on encounters in narrow passages.
     :param fov_size: side ``L`` of the field of view (paper: 9).
     :param num_neighbors: ``K``, the number of slots including the agent itself (paper: 3).
     :param max_episode_steps: step limit; the episode truncates there.
@@ -89,6 +95,7 @@ class POMAPFEnv(gym.Env):
         goals: np.ndarray | None = None,
         num_agents: int | None = None,
         *,
+        instance_sampler: InstanceSampler | None = None,
         fov_size: int = 9,
         num_neighbors: int = 3,
         max_episode_steps: int = 256,
@@ -119,6 +126,12 @@ class POMAPFEnv(gym.Env):
             if num_agents is not None and num_agents != n:
                 raise ValueError(f"num_agents={num_agents} does not match the {n} given starts")
             num_agents = n
+            if instance_sampler is not None:
+                raise ValueError("instance_sampler draws starts and goals: give it or a fixed instance (starts, goals)")
+        if instance_sampler is not None and not callable(instance_sampler):
+            raise ValueError(f"instance_sampler must be callable (grid, num_agents, rng) -> (starts, goals), "
+                             f"got {instance_sampler!r}")
+        self.instance_sampler = instance_sampler
         if num_agents is None:
             raise ValueError("num_agents must be a positive integer when no instance is given, got None")
         self.num_agents = _check_int("num_agents", num_agents, 1)
@@ -180,8 +193,14 @@ class POMAPFEnv(gym.Env):
         for _ in range(_MAX_MAP_DRAWS):
             candidate = np.asarray(grid, dtype=bool) if grid is not None else self._draw_grid(rng)
             if (~candidate).sum() >= self.num_agents:
-                starts, goals = sample_instance(candidate, self.num_agents, rng)
-                return make_instance(candidate, starts, goals, validate=False)
+                if self.instance_sampler is None:
+                    starts, goals = sample_instance(candidate, self.num_agents, rng)
+                    return make_instance(candidate, starts, goals, validate=False)
+                starts, goals = self.instance_sampler(candidate, self.num_agents, rng)
+                if len(starts) != self.num_agents:
+                    raise ValueError(f"instance_sampler {self.instance_sampler!r} drew {len(starts)} starts for "
+                                     f"{self.num_agents} agents")
+                return make_instance(candidate, starts, goals)  # validated: the sampler is the user's
             if grid is not None or not callable(self._map_source):
                 break
         raise ValueError(f"the map has fewer free cells than the {self.num_agents} agents requested")

@@ -11,6 +11,9 @@ free cells), so every goal is reachable from its start. A start and its own goal
 MovingAI's random scenarios. File ``k`` (1-based) of map ``m`` with seed ``s`` uses its own generator,
 ``numpy.random.default_rng([s, crc32(m), k])``: the files do not depend on how many are generated, and maps
 generated with the same seed get unrelated draws. The command line is ``sb3-sacha scen`` (:mod:`sb3_sacha.cli.scen`).
+
+With ``planted_pairs`` > 0 (beyond the paper's protocol, a stress test), the first ``2 * planted_pairs`` agents start
+face to face in narrow passages (:class:`~sb3_sacha.envs.jams.PlantedSwaps`) and the others as above.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ import numpy as np
 from sb3_sacha.common.validation import check_non_negative_int, check_positive_int
 from sb3_sacha.envs.heuristics import shortest_path_distances
 from sb3_sacha.envs.instances import connected_components
+from sb3_sacha.envs.jams import PlantedSwaps
 from sb3_sacha.envs.maps import PathLike, ScenarioFile, _check_grid, _map_stem, load_map
 
 __all__ = ["BUCKET_SIZE", "DEFAULT_LABEL", "format_scen", "generate_scenarios", "sample_scenario", "save_scen",
@@ -54,11 +58,11 @@ def _file_rng(seed: int, map_name: str, index: int) -> np.random.Generator:
 
 
 def sample_scenario(grid: np.ndarray, agents: int, rng: np.random.Generator, map_name: str,
-                    components: np.ndarray | None = None) -> ScenarioFile:
+                    components: np.ndarray | None = None, planted_pairs: int = 0) -> ScenarioFile:
     """One scenario of ``agents`` agents on ``grid`` drawn from ``rng`` (see the module docstring for the rule).
 
     ``components`` (:func:`~sb3_sacha.envs.instances.connected_components` of ``grid``) may be passed to skip
-    recomputing it.
+    recomputing it; ``planted_pairs`` pairs are planted face to face in narrow passages (:class:`PlantedSwaps`).
     """
     grid = _check_grid(grid)
     rows, cols = grid.shape
@@ -67,6 +71,9 @@ def sample_scenario(grid: np.ndarray, agents: int, rng: np.random.Generator, map
     agents = check_positive_int("agents", agents)
     if agents > len(free):
         raise ValueError(f"agents={agents} exceeds the {len(free)} free cells of map {map_name!r}")
+    if planted_pairs:
+        starts, goals = PlantedSwaps(planted_pairs)(grid, agents, rng)
+        return _scenario_file(grid, starts, goals, map_name)
     start_idx = rng.choice(free, size=agents, replace=False)
     goal_idx = np.empty(agents, dtype=np.int64)
     start_labels = labels[start_idx]
@@ -76,6 +83,13 @@ def sample_scenario(grid: np.ndarray, agents: int, rng: np.random.Generator, map
         goal_idx[members] = rng.choice(np.flatnonzero(labels == component), size=len(members), replace=False)
     starts = np.stack(np.divmod(start_idx.astype(np.int64), cols), axis=1)
     goals = np.stack(np.divmod(goal_idx, cols), axis=1)
+    return _scenario_file(grid, starts, goals, map_name)
+
+
+def _scenario_file(grid: np.ndarray, starts: np.ndarray, goals: np.ndarray, map_name: str) -> ScenarioFile:
+    """The scenario of ``starts`` and ``goals`` on ``grid``, with each agent's single-agent shortest-path length."""
+    rows, cols = grid.shape
+    agents = len(starts)
     distances = shortest_path_distances(grid, goals)
     lengths = distances[np.arange(agents), starts[:, 0], starts[:, 1]].astype(np.float64)
     if not np.isfinite(lengths).all():  # pragma: no cover - goals are drawn in their start's component
@@ -86,7 +100,7 @@ def sample_scenario(grid: np.ndarray, agents: int, rng: np.random.Generator, map
 
 
 def generate_scenarios(map_name_or_grid: PathLike | np.ndarray, agents: int, files: int = 1, seed: int = 0, *,
-                       map_name: str | None = None) -> list[ScenarioFile]:
+                       map_name: str | None = None, planted_pairs: int = 0) -> list[ScenarioFile]:
     """``files`` seeded scenarios of ``agents`` agents each on a map.
 
     :param map_name_or_grid: a map name (``"den312d"``, looked up like :func:`~sb3_sacha.envs.maps.load_map`), a
@@ -95,6 +109,7 @@ def generate_scenarios(map_name_or_grid: PathLike | np.ndarray, agents: int, fil
     :param files: number of files; file ``k`` is the same whatever ``files`` is.
     :param seed: non-negative integer; the same seed, map and ``k`` always give the same file.
     :param map_name: the map's name as the files record it (default: the stem of the name or path).
+    :param planted_pairs: pairs of agents planted face to face in narrow passages (0: none, the paper's protocol).
     """
     if isinstance(map_name_or_grid, np.ndarray):
         grid = _check_grid(map_name_or_grid)
@@ -108,8 +123,10 @@ def generate_scenarios(map_name_or_grid: PathLike | np.ndarray, agents: int, fil
         raise ValueError(f"map name must be non-empty without whitespace, got {name!r}")
     agents, files = check_positive_int("agents", agents), check_positive_int("files", files)
     seed = check_non_negative_int("seed", seed)
+    planted_pairs = check_non_negative_int("planted_pairs", planted_pairs)
     components = connected_components(grid)
-    return [sample_scenario(grid, agents, _file_rng(seed, name, k), name, components) for k in range(1, files + 1)]
+    return [sample_scenario(grid, agents, _file_rng(seed, name, k), name, components, planted_pairs)
+            for k in range(1, files + 1)]
 
 
 def format_scen(scen: ScenarioFile) -> str:
