@@ -11,6 +11,7 @@ from sb3_sacha.envs.episodes import EpisodeRules
 from sb3_sacha.envs.gym_vector import AgentGymVectorEnv
 from sb3_sacha.envs.heuristics import shortest_path_distances
 from sb3_sacha.envs.instances import connected_components, sample_instance, validate_instance
+from sb3_sacha.envs.jams import PlantedSwaps, narrow_cells
 from sb3_sacha.envs.layout import RowLayout
 from sb3_sacha.envs.maps import load_map, load_scen, random_grid, read_scen, sample_density, save_map
 from sb3_sacha.envs.pomapf import POMAPFEnv
@@ -43,6 +44,7 @@ __all__ = [
     "MOVINGAI_ENV_ID",
     "N_ACTIONS",
     "POMAPFEnv",
+    "PlantedSwaps",
     "RANDOM_ENV_ID",
     "RandomGridSampler",
     "RoomMapSampler",
@@ -58,6 +60,7 @@ __all__ = [
     "make_movingai_pomapf",
     "make_pomapf",
     "make_random_pomapf",
+    "narrow_cells",
     "random_grid",
     "read_scen",
     "register_envs",
