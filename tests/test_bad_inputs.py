@@ -26,7 +26,7 @@ import pytest
 
 import sb3_sacha
 from sb3_sacha import SACHA, AgentVecEnv
-from sb3_sacha.envs import POMAPFEnv, make_pomapf
+from sb3_sacha.envs import PlantedSwaps, POMAPFEnv, make_pomapf
 from sb3_sacha.envs.maps import MAPS_PATH_ENV, SCEN_PATH_ENV, SHIPPED_MAPS_DIR, SHIPPED_SCEN_DIR
 from sb3_sacha.evaluation.runner import EnvSettings, Setting, run_settings
 
@@ -415,6 +415,10 @@ CASES = [
          lambda c: raises(lambda: make_pomapf("POMAPF-v0", num_agents=2, map_size=8.5))),
     Case("api-env-gamma-nan", "a NaN shaping discount", "`POMAPFEnv(..., gamma=nan)`",
          lambda c: raises(pomapf(gamma=math.nan))),
+    Case("api-instance-sampler", "an instance sampler that is no callable", "`POMAPFEnv(..., instance_sampler=4)`",
+         lambda c: raises(pomapf(instance_sampler=4))),
+    Case("api-planted-pairs", "a negative number of planted pairs", "`PlantedSwaps(pairs=-1)`",
+         lambda c: raises(lambda: PlantedSwaps(pairs=-1))),
     Case("api-env-settings", "an even field of view in the evaluation settings", "`EnvSettings(fov_size=8)`",
          lambda c: raises(lambda: EnvSettings(fov_size=8))),
     Case("api-same-env-twice", "one environment object given twice", "`AgentVecEnv([lambda: env, lambda: env])`",

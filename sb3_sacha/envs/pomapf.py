@@ -127,9 +127,10 @@ class POMAPFEnv(gym.Env):
                 raise ValueError(f"num_agents={num_agents} does not match the {n} given starts")
             num_agents = n
             if instance_sampler is not None:
-                raise ValueError("instance_sampler draws starts and goals: give it or a fixed instance (starts, goals)")
+                raise ValueError("POMAPFEnv: instance_sampler draws starts and goals: give it or a fixed instance "
+                                 "(starts, goals)")
         if instance_sampler is not None and not callable(instance_sampler):
-            raise ValueError(f"instance_sampler must be callable (grid, num_agents, rng) -> (starts, goals), "
+            raise ValueError(f"POMAPFEnv: instance_sampler must be callable (grid, num_agents, rng) -> (starts, goals), "
                              f"got {instance_sampler!r}")
         self.instance_sampler = instance_sampler
         if num_agents is None:
