@@ -26,6 +26,7 @@ import numpy as np
 
 from sb3_sacha.baselines.binding import BoundPolicy, InstanceView, ScriptedPolicy
 from sb3_sacha.envs.config import ACTION_DELTAS, N_ACTIONS
+from sb3_sacha.envs.instances import cell_neighbours
 from sb3_sacha.envs.kernels import HAVE_NUMBA, numba
 from sb3_sacha.envs.priorities import initial_priorities, update_priorities
 
@@ -225,18 +226,6 @@ def _target_cells(grid: np.ndarray, positions: np.ndarray) -> tuple[np.ndarray, 
     inside = (r >= 0) & (r < rows) & (c >= 0) & (c < cols)
     r, c = np.clip(r, 0, rows - 1), np.clip(c, 0, cols - 1)
     return r, c, inside & ~grid[r, c]
-
-
-def cell_neighbours(grid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(cells, 4) flat ids of each cell's free 4-neighbours (-1 padded, -1 everywhere for an obstacle) and (cells,)
-    their number."""
-    rows, cols = grid.shape
-    r, c = np.divmod(np.arange(grid.size, dtype=np.int64), cols)
-    cells = np.stack([r, c], axis=1)
-    nr, nc, usable = _target_cells(grid, cells)
-    usable = usable[:, :4] & ~grid.ravel()[:, None]  # the four moves; STAY is last
-    neighbours = np.where(usable, nr[:, :4] * cols + nc[:, :4], -1)
-    return np.ascontiguousarray(neighbours), usable.sum(axis=1).astype(np.int64)
 
 
 @lru_cache(maxsize=16)

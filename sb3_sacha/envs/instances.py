@@ -8,9 +8,11 @@ import numpy as np
 from scipy import ndimage
 
 from sb3_sacha.common.validation import is_integer
+from sb3_sacha.envs.config import ACTION_DELTAS
 from sb3_sacha.envs.maps import SeedLike
 
-__all__ = ["cells_to_indices", "check_placement", "connected_components", "sample_instance", "validate_instance"]
+__all__ = ["cell_neighbours", "cells_to_indices", "check_placement", "connected_components", "sample_instance",
+           "validate_instance"]
 
 #: 4-connectivity structuring element for scipy.ndimage.label.
 _FOUR_CONNECTED = ndimage.generate_binary_structure(2, 1)
@@ -20,6 +22,21 @@ def connected_components(grid: np.ndarray) -> np.ndarray:
     """int32 component labels (0, 1, ...) of the free cells under 4-connectivity; -1 on obstacles."""
     labels, _ = ndimage.label(~np.asarray(grid, dtype=bool), structure=_FOUR_CONNECTED)
     return (labels - 1).astype(np.int32)
+
+
+def cell_neighbours(grid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(cells, 4) flat ids of each cell's free 4-neighbours in action order up, down, left, right (-1 padded, -1
+    everywhere for an obstacle) and (cells,) their number."""
+    grid = np.asarray(grid, dtype=bool)
+    rows, cols = grid.shape
+    r, c = np.divmod(np.arange(grid.size, dtype=np.int64), cols)
+    moves = np.array(ACTION_DELTAS[:4], dtype=np.int64)  # STAY is last
+    nr, nc = r[:, None] + moves[None, :, 0], c[:, None] + moves[None, :, 1]
+    usable = (nr >= 0) & (nr < rows) & (nc >= 0) & (nc < cols)
+    nr, nc = np.clip(nr, 0, rows - 1), np.clip(nc, 0, cols - 1)
+    usable &= ~grid[nr, nc] & ~grid.ravel()[:, None]
+    neighbours = np.where(usable, nr * cols + nc, -1)
+    return np.ascontiguousarray(neighbours), usable.sum(axis=1).astype(np.int64)
 
 
 def cells_to_indices(cells: np.ndarray, shape: tuple[int, int]) -> np.ndarray:

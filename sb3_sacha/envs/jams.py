@@ -14,22 +14,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from sb3_sacha.common.validation import is_integer
-from sb3_sacha.envs.instances import _goals_in_components, _indices_to_cells, connected_components
+from sb3_sacha.envs.instances import _goals_in_components, _indices_to_cells, cell_neighbours, connected_components
 
 __all__ = ["PlantedSwaps", "narrow_cells"]
-
-
-def _free_neighbours(free: np.ndarray) -> tuple[np.ndarray, ...]:
-    """For each of the four moves, whether the neighbour of each cell that way is free (False beyond the border)."""
-    padded = np.pad(free, 1, constant_values=False)
-    return padded[:-2, 1:-1], padded[2:, 1:-1], padded[1:-1, :-2], padded[1:-1, 2:]
 
 
 def narrow_cells(grid: np.ndarray) -> np.ndarray:
     """Boolean mask of the free cells where two agents cannot pass each other: at most two free neighbours, and in no
     2 x 2 block of free cells (a corner of an open area has two free neighbours too, but lies in such a block)."""
     free = ~np.asarray(grid, dtype=bool)
-    degree = sum(n.astype(np.int8) for n in _free_neighbours(free))
+    degree = cell_neighbours(~free)[1].reshape(free.shape)
     block = free[:-1, :-1] & free[1:, :-1] & free[:-1, 1:] & free[1:, 1:]  # block[r, c]: the 2 x 2 from (r, c) is free
     in_block = np.zeros_like(free)
     for dr in (0, 1):
@@ -72,8 +66,7 @@ class PlantedSwaps:
         if not is_integer(n_agents) or not 1 <= n_agents <= free.size:
             raise ValueError(f"n_agents must be an integer in [1, {free.size}] (the free cells), got {n_agents!r}")
         cols = grid.shape[1]
-        moves = np.array([-cols, cols, -1, 1])
-        open_way = np.stack([n.ravel() for n in _free_neighbours(~grid)], axis=1)  # (cells, 4)
+        neighbours, _ = cell_neighbours(grid)  # (cells, 4), -1 where no way
         taken_start = np.zeros(grid.size, dtype=bool)
         taken_goal = np.zeros(grid.size, dtype=bool)
         starts: list[int] = []
@@ -82,8 +75,7 @@ class PlantedSwaps:
         def walk(cell: int, previous: int, steps: int) -> int:
             """The end of a walk of up to ``steps`` cells from ``cell``, never back, never onto a goal taken."""
             for _ in range(steps):
-                ahead = [cell + m for m, ok in zip(moves, open_way[cell]) if ok and cell + m != previous]
-                ahead = [c for c in ahead if not taken_goal[c]]
+                ahead = [c for c in neighbours[cell] if c >= 0 and c != previous and not taken_goal[c]]
                 if not ahead:
                     break
                 previous, cell = cell, int(ahead[rng.integers(len(ahead))])
@@ -96,7 +88,7 @@ class PlantedSwaps:
             x = int(x)
             if taken_start[x] or taken_goal[x]:
                 continue
-            sides = [x + m for m, ok in zip(moves, open_way[x]) if ok and not taken_start[x + m] and not taken_goal[x + m]]
+            sides = [c for c in neighbours[x] if c >= 0 and not taken_start[c] and not taken_goal[c]]
             if not sides:
                 continue
             y = int(sides[rng.integers(len(sides))])
